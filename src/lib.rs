@@ -1,0 +1,1 @@
+pub use tlqg_ad as ad;
