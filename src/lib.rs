@@ -1,1 +1,59 @@
+//! # tlqg: belief-space planning with T-LQG
+//!
+//! T-LQG (Trajectory-optimised Linear Quadratic Gaussian) plans a nominal
+//! trajectory that minimises the Kalman filter's predicted uncertainty
+//! (trace of the posterior covariance) plus control effort, under a goal
+//! ball, control limits and keep-out zones, then wraps an LQR feedback law
+//! around it. This facade re-exports the three library crates:
+//!
+//! * [`ad`]: exact derivatives on num-dual and finite-difference checks;
+//! * [`model`]: dynamics, sensors, costs, belief propagation;
+//! * [`solve`]: the trajectory optimiser and the policy.
+//!
+//! The paper's scenario is [`paper_car`].
+#![forbid(unsafe_code)]
+#![warn(missing_docs)]
+
 pub use tlqg_ad as ad;
+pub use tlqg_model as model;
+pub use tlqg_solve as solve;
+
+/// The paper's scenario ("paper-car") as problem.md fixes it.
+pub mod paper_car {
+    use nalgebra::Vector3;
+    use tlqg_model::{BeliefModel, ModelError, Noise, RangeBearing, Unicycle};
+
+    /// Horizon `K`.
+    pub const HORIZON: usize = 40;
+    /// Time step `dt` (s).
+    pub const DT: f64 = 0.1;
+    /// Landmarks of the range-bearing sensor.
+    pub const LANDMARKS: [[f64; 2]; 2] = [[1.2, 0.4], [4.0, 0.6]];
+    /// Keep-out zone: centre and radius.
+    pub const KEEP_OUT: ([f64; 2], f64) = ([2.4, 0.1], 0.4);
+    /// Goal radius `r_g`.
+    pub const GOAL_RADIUS: f64 = 0.1;
+    /// Control radius `r_u`.
+    pub const CONTROL_RADIUS: f64 = 1.5;
+    /// Diagonal of `W_u`.
+    pub const CONTROL_WEIGHT: f64 = 0.02;
+
+    /// Start `xbar_0 = (2, -1, 0)`.
+    pub fn start() -> Vector3<f64> {
+        Vector3::new(2.0, -1.0, 0.0)
+    }
+
+    /// Goal `x_g = (3, 1, 0)`.
+    pub fn goal() -> Vector3<f64> {
+        Vector3::new(3.0, 1.0, 0.0)
+    }
+
+    /// Unicycle, range-bearing sensor and noise at scale `eps`.
+    pub fn belief_model(eps: f64) -> Result<BeliefModel<Unicycle, RangeBearing, 3, 2>, ModelError> {
+        BeliefModel::new(
+            Unicycle { dt: DT },
+            RangeBearing::new(LANDMARKS.to_vec(), 0.01, 0.1),
+            Noise::diagonal(eps, [0.01; 3], [0.01; 3]),
+        )
+    }
+}

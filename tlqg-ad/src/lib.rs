@@ -44,6 +44,8 @@
 //! ```
 #![forbid(unsafe_code)]
 #![warn(missing_docs)]
+// Index loops read better than iterator chains in small dense linear algebra.
+#![allow(clippy::needless_range_loop)]
 
 mod chunk;
 mod fd;

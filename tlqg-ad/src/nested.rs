@@ -107,7 +107,7 @@ mod tests {
             &x,
             &u,
         );
-        let (v2, a2, b2) = jacobian2_nested(|x, u| f(x, u), &x, &u);
+        let (v2, a2, b2) = jacobian2_nested(f, &x, &u);
         assert_eq!(v1, v2);
         assert!((a1 - a2).amax() < 1e-15 && (b1 - b2).amax() < 1e-15);
         assert!((a1[(0, 2)] + 1.5 * 0.4f64.sin()).abs() < 1e-15);

@@ -1,0 +1,423 @@
+//! Gaussian belief propagation along a nominal trajectory (problem.md,
+//! "Nominal belief and covariance recursion").
+
+use crate::dynamics::Dynamics;
+use crate::error::{ModelError, finite, positive};
+use crate::sensor::Observation;
+use crate::sym::{pack, sym_len, symmetrize, unpack};
+use nalgebra::{SMatrix, SVector};
+use num_dual::Dual;
+use tlqg_ad::{
+    HessianWorkspace, JacobianWorkspace, Scalar, VectorFunction, gradient_nested, hessian_weighted,
+    jacobian, jacobian_nested, num_dual,
+};
+
+/// The noise of a belief model: `x_0 ~ N(xbar_0, eps^2 Sigma_x0)`,
+/// `w_t ~ N(0, eps^2 G Sigma_w G^T)`, `v_t ~ N(0, eps^2 Sigma_v(x))`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Noise<const NX: usize> {
+    /// Noise scale `eps` (problem.md; 1 for the paper's scenario).
+    pub eps: f64,
+    /// `Sigma_x0`, symmetric positive definite.
+    pub initial_cov: SMatrix<f64, NX, NX>,
+    /// `Sigma_w`, symmetric positive semidefinite.
+    pub process_cov: SMatrix<f64, NX, NX>,
+}
+
+impl<const NX: usize> Noise<NX> {
+    /// Diagonal `Sigma_x0` and `Sigma_w`.
+    pub fn diagonal(eps: f64, initial_cov: [f64; NX], process_cov: [f64; NX]) -> Self {
+        Self {
+            eps,
+            initial_cov: SMatrix::from_diagonal(&SVector::from(initial_cov)),
+            process_cov: SMatrix::from_diagonal(&SVector::from(process_cov)),
+        }
+    }
+
+    /// Checks `eps > 0`, `Sigma_x0` symmetric positive definite and
+    /// `Sigma_w` symmetric positive semidefinite.
+    pub fn validate(&self) -> Result<(), ModelError> {
+        positive(|| "eps".into(), self.eps)?;
+        check_covariance("initial covariance", &self.initial_cov, true)?;
+        check_covariance("process covariance", &self.process_cov, false)
+    }
+}
+
+/// Checks that `p` is finite, symmetric (to `1e-12` relative) and positive
+/// definite (`strict`) or semidefinite.
+pub fn check_covariance<const N: usize>(
+    what: &str,
+    p: &SMatrix<f64, N, N>,
+    strict: bool,
+) -> Result<(), ModelError> {
+    for j in 0..N {
+        for i in 0..N {
+            finite(|| format!("{what} entry ({i}, {j})"), p[(i, j)])?;
+        }
+    }
+    let scale = p.amax().max(f64::MIN_POSITIVE);
+    for j in 0..N {
+        for i in 0..j {
+            if (p[(i, j)] - p[(j, i)]).abs() > 1e-12 * scale {
+                return Err(ModelError::NotPositiveDefinite {
+                    what: what.into(),
+                    reason: format!(
+                        "entry ({i}, {j}) is {} but ({j}, {i}) is {}",
+                        p[(i, j)],
+                        p[(j, i)]
+                    ),
+                });
+            }
+        }
+    }
+    let sym = symmetrize(p);
+    let eig = nalgebra::DMatrix::from_fn(N, N, |i, j| sym[(i, j)]).symmetric_eigenvalues();
+    let min = eig.min();
+    if (strict && min <= 0.0) || min < -1e-12 * scale {
+        return Err(ModelError::NotPositiveDefinite {
+            what: what.into(),
+            reason: format!("its smallest eigenvalue is {min:e}"),
+        });
+    }
+    Ok(())
+}
+
+/// A motion model, a sensor and their noise: everything the covariance
+/// recursion of problem.md needs. Built only through [`BeliefModel::new`],
+/// which validates every part.
+#[derive(Clone, Debug)]
+pub struct BeliefModel<M, S, const NX: usize, const NU: usize> {
+    dynamics: M,
+    sensor: S,
+    noise: Noise<NX>,
+    q: SMatrix<f64, NX, NX>,
+    p0: SMatrix<f64, NX, NX>,
+}
+
+impl<M: Dynamics<NX, NU>, S: Observation<NX>, const NX: usize, const NU: usize>
+    BeliefModel<M, S, NX, NU>
+{
+    /// Validates the parts and precomputes `Q = eps^2 G Sigma_w G^T` and
+    /// `P+_0 = eps^2 Sigma_x0`.
+    pub fn new(dynamics: M, sensor: S, noise: Noise<NX>) -> Result<Self, ModelError> {
+        dynamics.validate()?;
+        sensor.validate()?;
+        if sensor.nz() == 0 {
+            return Err(ModelError::EmptySensor {
+                what: "sensor".into(),
+            });
+        }
+        noise.validate()?;
+        let g = dynamics.noise_input();
+        for j in 0..NX {
+            for i in 0..NX {
+                finite(|| format!("noise input G entry ({i}, {j})"), g[(i, j)])?;
+            }
+        }
+        let e2 = noise.eps * noise.eps;
+        let q = symmetrize(&(g * noise.process_cov * g.transpose() * e2));
+        let p0 = noise.initial_cov * e2;
+        Ok(Self {
+            dynamics,
+            sensor,
+            noise,
+            q,
+            p0,
+        })
+    }
+
+    /// The motion model.
+    pub fn dynamics(&self) -> &M {
+        &self.dynamics
+    }
+    /// The sensor.
+    pub fn sensor(&self) -> &S {
+        &self.sensor
+    }
+    /// The noise description.
+    pub fn noise(&self) -> &Noise<NX> {
+        &self.noise
+    }
+    /// Per-step process noise covariance `Q = eps^2 G Sigma_w G^T`.
+    pub fn process_noise(&self) -> &SMatrix<f64, NX, NX> {
+        &self.q
+    }
+    /// Initial covariance `P+_0 = eps^2 Sigma_x0`.
+    pub fn initial_covariance(&self) -> &SMatrix<f64, NX, NX> {
+        &self.p0
+    }
+    /// A copy with another noise scale `eps` (validated).
+    pub fn with_eps(&self, eps: f64) -> Result<Self, ModelError>
+    where
+        M: Clone,
+        S: Clone,
+    {
+        Self::new(
+            self.dynamics.clone(),
+            self.sensor.clone(),
+            Noise {
+                eps,
+                ..self.noise.clone()
+            },
+        )
+    }
+
+    /// The prior `P-_t = A P+_{t-1} A^T + Q` with `A = df/dx(x_{t-1}, u_{t-1})`.
+    pub fn predict<D: Scalar>(
+        &self,
+        x_prev: &SVector<D, NX>,
+        u_prev: &SVector<D, NU>,
+        p_prev: &SMatrix<D, NX, NX>,
+    ) -> SMatrix<D, NX, NX> {
+        let ud: SVector<Dual<D>, NU> = u_prev.map(Dual::from_re);
+        let (_, a) = jacobian_nested(|x| self.dynamics.step(x, &ud), x_prev);
+        symmetrize(&(a * p_prev * a.transpose() + self.q.map(D::from)))
+    }
+
+    /// The posterior `P+_t = P-_t - P-_t H^T S^{-1} H P-_t` at `x_t`, with
+    /// `H = dh/dx(x_t)`, `S = H P- H^T + eps^2 Sigma_v(x_t)`, computed one
+    /// measurement component at a time (exact for the diagonal
+    /// `Sigma_v`). Also returns the smallest innovation variance seen and
+    /// the component it belongs to.
+    pub fn update<D: Scalar>(
+        &self,
+        p_prior: &SMatrix<D, NX, NX>,
+        x: &SVector<D, NX>,
+    ) -> (SMatrix<D, NX, NX>, (f64, usize)) {
+        let e2 = self.noise.eps * self.noise.eps;
+        let mut p = *p_prior;
+        let mut min_s = (f64::INFINITY, 0);
+        for i in 0..self.sensor.nz() {
+            let (_, h) = gradient_nested(|x| self.sensor.measure(i, x), x);
+            let r = self.sensor.noise_var(i, x) * e2;
+            let ph = p * h;
+            let s = h.dot(&ph) + r;
+            // `!(a >= b)` also catches NaN.
+            if s.re().is_nan() || s.re() < min_s.0 {
+                min_s = (s.re(), i);
+            }
+            let k = ph / s;
+            p -= k * ph.transpose();
+        }
+        (symmetrize(&p), min_s)
+    }
+
+    /// One step of the covariance recursion: `(P-_t, P+_t)` from
+    /// `(x_{t-1}, u_{t-1}, P+_{t-1}, x_t)`, for any scalar type.
+    pub fn covariance_step<D: Scalar>(
+        &self,
+        x_prev: &SVector<D, NX>,
+        u_prev: &SVector<D, NU>,
+        p_prev: &SMatrix<D, NX, NX>,
+        x_next: &SVector<D, NX>,
+    ) -> (SMatrix<D, NX, NX>, SMatrix<D, NX, NX>) {
+        let prior = self.predict(x_prev, u_prev, p_prev);
+        let (post, _) = self.update(&prior, x_next);
+        (prior, post)
+    }
+
+    /// The nominal belief rollout of problem.md from `x0` under `controls`:
+    /// `x^p_{t+1} = f(x^p_t, u^p_t)`, `P+_0 = eps^2 Sigma_x0` and the
+    /// covariance recursion for `t = 1..K`.
+    ///
+    /// Errors name the step and the quantity that is not finite, and the
+    /// measurement whose innovation variance is not positive.
+    pub fn rollout(
+        &self,
+        x0: &SVector<f64, NX>,
+        controls: &[SVector<f64, NU>],
+    ) -> Result<BeliefTrajectory<NX, NU>, ModelError> {
+        for i in 0..NX {
+            finite(|| format!("initial state x0[{i}]"), x0[i])?;
+        }
+        let k = controls.len();
+        let mut tr = BeliefTrajectory {
+            states: Vec::with_capacity(k + 1),
+            controls: controls.to_vec(),
+            priors: Vec::with_capacity(k + 1),
+            posteriors: Vec::with_capacity(k + 1),
+        };
+        tr.states.push(*x0);
+        tr.priors.push(self.p0);
+        tr.posteriors.push(self.p0);
+        for (t, u) in controls.iter().enumerate() {
+            for i in 0..NU {
+                finite(|| format!("control u[{t}][{i}]"), u[i])?;
+            }
+            let (x, p) = (tr.states[t], tr.posteriors[t]);
+            let xn = self.dynamics.step(&x, u);
+            check_vector("state", t + 1, &xn)?;
+            let prior = self.predict(&x, u, &p);
+            check_matrix("prior covariance", t + 1, &prior)?;
+            let (post, (min_s, component)) = self.update(&prior, &xn);
+            if min_s.is_nan() || min_s <= 0.0 {
+                return Err(ModelError::DegenerateMeasurement {
+                    component,
+                    step: t + 1,
+                    value: min_s,
+                });
+            }
+            check_matrix("posterior covariance", t + 1, &post)?;
+            tr.states.push(xn);
+            tr.priors.push(prior);
+            tr.posteriors.push(post);
+        }
+        Ok(tr)
+    }
+
+    /// The covariance step as a [`VectorFunction`] of the packed stage
+    /// vector `[x_{t-1}; u_{t-1}; P+_{t-1} (packed); x_t]` with the packed
+    /// `P+_t` as output, for the derivative engines of `tlqg-ad`.
+    pub fn covariance_step_fn(&self) -> CovarianceStep<'_, M, S, NX, NU> {
+        CovarianceStep(self)
+    }
+
+    /// Packed `P+_t` and its Jacobian (`sym_len(NX) x stage_len`) with
+    /// respect to the packed stage vector `w` (see [`StageLayout`]).
+    pub fn covariance_step_jacobian(
+        &self,
+        w: &[f64],
+        value: &mut [f64],
+        jac: &mut nalgebra::DMatrix<f64>,
+        ws: &mut JacobianWorkspace,
+    ) {
+        jacobian(&CovarianceStep(self), w, value, jac, ws);
+    }
+
+    /// Packed `P+_t`, its Jacobian and the Hessian of `lambda . P+_t`
+    /// (packed) with respect to the packed stage vector `w`.
+    pub fn covariance_step_hessian(
+        &self,
+        w: &[f64],
+        lambda: &[f64],
+        value: &mut [f64],
+        jac: &mut nalgebra::DMatrix<f64>,
+        hess: &mut nalgebra::DMatrix<f64>,
+        ws: &mut HessianWorkspace,
+    ) {
+        hessian_weighted(&CovarianceStep(self), w, lambda, value, jac, hess, ws);
+    }
+}
+
+fn check_vector<const N: usize>(
+    what: &str,
+    step: usize,
+    v: &SVector<f64, N>,
+) -> Result<(), ModelError> {
+    for i in 0..N {
+        if !v[i].is_finite() {
+            return Err(ModelError::NonFiniteEvaluation {
+                what: format!("{what} x[{i}]"),
+                step,
+                value: v[i],
+            });
+        }
+    }
+    Ok(())
+}
+
+fn check_matrix<const N: usize>(
+    what: &str,
+    step: usize,
+    p: &SMatrix<f64, N, N>,
+) -> Result<(), ModelError> {
+    for j in 0..N {
+        for i in 0..N {
+            if !p[(i, j)].is_finite() {
+                return Err(ModelError::NonFiniteEvaluation {
+                    what: format!("{what} entry ({i}, {j})"),
+                    step,
+                    value: p[(i, j)],
+                });
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Where each block sits in the packed stage vector
+/// `w = [x_{t-1}; u_{t-1}; P+_{t-1} (packed); x_t]`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct StageLayout {
+    /// State size.
+    pub nx: usize,
+    /// Control size.
+    pub nu: usize,
+}
+
+impl StageLayout {
+    /// Offset of `x_{t-1}`.
+    pub const fn x_prev(&self) -> usize {
+        0
+    }
+    /// Offset of `u_{t-1}`.
+    pub const fn u_prev(&self) -> usize {
+        self.nx
+    }
+    /// Offset of the packed `P+_{t-1}`.
+    pub const fn p_prev(&self) -> usize {
+        self.nx + self.nu
+    }
+    /// Offset of `x_t`.
+    pub const fn x_next(&self) -> usize {
+        self.nx + self.nu + sym_len(self.nx)
+    }
+    /// Length of `w`.
+    pub const fn len(&self) -> usize {
+        2 * self.nx + self.nu + sym_len(self.nx)
+    }
+    /// Never empty (kept for the `len` convention).
+    pub const fn is_empty(&self) -> bool {
+        false
+    }
+}
+
+/// The covariance step as a [`VectorFunction`]; see
+/// [`BeliefModel::covariance_step_fn`].
+pub struct CovarianceStep<'a, M, S, const NX: usize, const NU: usize>(
+    &'a BeliefModel<M, S, NX, NU>,
+);
+
+impl<M: Dynamics<NX, NU>, S: Observation<NX>, const NX: usize, const NU: usize> VectorFunction
+    for CovarianceStep<'_, M, S, NX, NU>
+{
+    fn n_in(&self) -> usize {
+        StageLayout { nx: NX, nu: NU }.len()
+    }
+    fn n_out(&self) -> usize {
+        sym_len(NX)
+    }
+    fn eval<D: Scalar>(&self, w: &[D], y: &mut [D]) {
+        let l = StageLayout { nx: NX, nu: NU };
+        let xp = SVector::<D, NX>::from_fn(|i, _| w[l.x_prev() + i]);
+        let u = SVector::<D, NU>::from_fn(|i, _| w[l.u_prev() + i]);
+        let p: SMatrix<D, NX, NX> = unpack(&w[l.p_prev()..l.x_next()]);
+        let xn = SVector::<D, NX>::from_fn(|i, _| w[l.x_next() + i]);
+        let (_, post) = self.0.covariance_step(&xp, &u, &p, &xn);
+        pack(&post, y);
+    }
+}
+
+/// A nominal belief trajectory: `K + 1` states and covariances, `K` controls.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BeliefTrajectory<const NX: usize, const NU: usize> {
+    /// `x^p_0 .. x^p_K`.
+    pub states: Vec<SVector<f64, NX>>,
+    /// `u^p_0 .. u^p_{K-1}`.
+    pub controls: Vec<SVector<f64, NU>>,
+    /// `P-_0 .. P-_K` (`P-_0 = P+_0`).
+    pub priors: Vec<SMatrix<f64, NX, NX>>,
+    /// `P+_0 .. P+_K`.
+    pub posteriors: Vec<SMatrix<f64, NX, NX>>,
+}
+
+impl<const NX: usize, const NU: usize> BeliefTrajectory<NX, NU> {
+    /// Horizon `K`.
+    pub fn horizon(&self) -> usize {
+        self.controls.len()
+    }
+    /// `sum_{t=1..K} tr(P+_t)`.
+    pub fn trace_sum(&self) -> f64 {
+        self.posteriors.iter().skip(1).map(|p| p.trace()).sum()
+    }
+}

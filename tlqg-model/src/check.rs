@@ -1,0 +1,285 @@
+//! Finite-difference checks of every derivative the planner takes of a
+//! model, for the built-in models and for yours.
+//!
+//! ```
+//! use tlqg_model::{check, Unicycle};
+//! use nalgebra::{Vector2, Vector3};
+//! let summary = check::dynamics(&Unicycle { dt: 0.1 }, &Vector3::new(1.0, 2.0, 0.3),
+//!                               &Vector2::new(0.5, -0.2), &Default::default());
+//! summary.ensure(1e-6).unwrap();
+//! ```
+
+use crate::belief::BeliefModel;
+use crate::cost::Cost;
+use crate::dynamics::Dynamics;
+use crate::sensor::Observation;
+use crate::sym::{sym_len, unpack};
+use nalgebra::{DMatrix, SVector};
+use std::fmt;
+use tlqg_ad::{
+    FdError, FdOptions, FdReport, HessianWorkspace, JacobianWorkspace, Scalar, VectorFunction,
+    fd_jacobian, jacobian, second_derivatives,
+};
+
+/// One compared derivative.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DerivativeCheck {
+    /// What was compared, e.g. `"dynamics Jacobian [A B]"`.
+    pub what: String,
+    /// The comparison, or why it could not be made.
+    pub report: Result<FdReport, FdError>,
+}
+
+/// Every derivative compared by one check.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct CheckSummary(pub Vec<DerivativeCheck>);
+
+/// A derivative that failed its check.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{what}: {source}")]
+pub struct CheckFailure {
+    /// The derivative.
+    pub what: String,
+    /// How it failed.
+    #[source]
+    pub source: FdError,
+}
+
+impl CheckSummary {
+    /// `Ok` when every derivative agrees with finite differences to `tol`
+    /// (scaled error, see [`FdReport`]).
+    pub fn ensure(&self, tol: f64) -> Result<(), CheckFailure> {
+        for c in &self.0 {
+            let r = c.report.clone().and_then(|r| r.ensure(tol));
+            if let Err(source) = r {
+                return Err(CheckFailure {
+                    what: c.what.clone(),
+                    source,
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// The largest scaled error over all compared derivatives.
+    pub fn max_scaled_err(&self) -> f64 {
+        self.0
+            .iter()
+            .map(|c| {
+                c.report
+                    .as_ref()
+                    .map_or(f64::INFINITY, |r| r.max_scaled_err)
+            })
+            .fold(0.0, f64::max)
+    }
+
+    fn push(&mut self, what: impl Into<String>, exact: &DMatrix<f64>, numeric: &DMatrix<f64>) {
+        self.0.push(DerivativeCheck {
+            what: what.into(),
+            report: FdReport::compare(exact, numeric),
+        });
+    }
+}
+
+impl fmt::Display for CheckSummary {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        for c in &self.0 {
+            match &c.report {
+                Ok(r) => writeln!(f, "{:<44} {r}", c.what)?,
+                Err(e) => writeln!(f, "{:<44} {e}", c.what)?,
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Exact first and second derivatives of a vector function against central
+/// differences: the Jacobian against differences of the value, and the
+/// per-output Hessians (stacked) against differences of the exact Jacobian.
+pub fn vector_function<F: VectorFunction + ?Sized>(
+    name: &str,
+    f: &F,
+    x: &[f64],
+    opts: &FdOptions,
+) -> CheckSummary {
+    let (n, m) = (f.n_in(), f.n_out());
+    let mut out = CheckSummary::default();
+    let mut val = vec![0.0; m];
+    let mut jac = DMatrix::zeros(m, n);
+    let mut ws = JacobianWorkspace::new();
+    jacobian(f, x, &mut val, &mut jac, &mut ws);
+    let fd = fd_jacobian(|x, y| f.eval::<f64>(x, y), x, m, opts);
+    out.push(format!("{name}: Jacobian"), &jac, &fd);
+
+    let mut hess = vec![DMatrix::zeros(n, n); m];
+    let mut jac2 = DMatrix::zeros(m, n);
+    second_derivatives(
+        f,
+        x,
+        &mut val,
+        &mut jac2,
+        &mut hess,
+        &mut HessianWorkspace::new(),
+    );
+    out.push(
+        format!("{name}: Jacobian from second-order pass"),
+        &jac2,
+        &jac,
+    );
+    let stacked = DMatrix::from_fn(m * n, n, |r, c| hess[r / n][(r % n, c)]);
+    let fd2 = fd_jacobian(
+        |x, y| {
+            let (mut v, mut j) = (vec![0.0; m], DMatrix::zeros(m, n));
+            jacobian(f, x, &mut v, &mut j, &mut JacobianWorkspace::new());
+            for i in 0..m {
+                for k in 0..n {
+                    y[i * n + k] = j[(i, k)];
+                }
+            }
+        },
+        x,
+        m * n,
+        opts,
+    );
+    out.push(format!("{name}: second derivatives"), &stacked, &fd2);
+    out
+}
+
+/// `f(x, u)` as a [`VectorFunction`] of `[x; u]`.
+pub struct DynamicsFn<'a, M, const NX: usize, const NU: usize>(pub &'a M);
+
+impl<M: Dynamics<NX, NU>, const NX: usize, const NU: usize> VectorFunction
+    for DynamicsFn<'_, M, NX, NU>
+{
+    fn n_in(&self) -> usize {
+        NX + NU
+    }
+    fn n_out(&self) -> usize {
+        NX
+    }
+    fn eval<D: Scalar>(&self, w: &[D], y: &mut [D]) {
+        let x = SVector::<D, NX>::from_fn(|i, _| w[i]);
+        let u = SVector::<D, NU>::from_fn(|i, _| w[NX + i]);
+        y.copy_from_slice(self.0.step(&x, &u).as_slice());
+    }
+}
+
+/// `(h(x), Sigma_v(x) diagonal)` as a [`VectorFunction`] of `x`.
+pub struct SensorFn<'a, S, const NX: usize>(pub &'a S);
+
+impl<S: Observation<NX>, const NX: usize> VectorFunction for SensorFn<'_, S, NX> {
+    fn n_in(&self) -> usize {
+        NX
+    }
+    fn n_out(&self) -> usize {
+        2 * self.0.nz()
+    }
+    fn eval<D: Scalar>(&self, w: &[D], y: &mut [D]) {
+        let x = SVector::<D, NX>::from_fn(|i, _| w[i]);
+        let nz = self.0.nz();
+        for i in 0..nz {
+            y[i] = self.0.measure(i, &x);
+            y[nz + i] = self.0.noise_var(i, &x);
+        }
+    }
+}
+
+/// A stage cost as a [`VectorFunction`] of `[x_t; P+_t (packed); u_{t-1}]`.
+pub struct StageCostFn<'a, C, const NX: usize, const NU: usize> {
+    /// The cost.
+    pub cost: &'a C,
+    /// The stage `t`.
+    pub t: usize,
+}
+
+impl<C: Cost<NX, NU>, const NX: usize, const NU: usize> VectorFunction
+    for StageCostFn<'_, C, NX, NU>
+{
+    fn n_in(&self) -> usize {
+        NX + sym_len(NX) + NU
+    }
+    fn n_out(&self) -> usize {
+        1
+    }
+    fn eval<D: Scalar>(&self, w: &[D], y: &mut [D]) {
+        let m = sym_len(NX);
+        let x = SVector::<D, NX>::from_fn(|i, _| w[i]);
+        let p = unpack(&w[NX..NX + m]);
+        let u = SVector::<D, NU>::from_fn(|i, _| w[NX + m + i]);
+        y[0] = self.cost.stage(self.t, &x, &p, &u);
+    }
+}
+
+/// Checks `A`, `B` and the second derivatives of `f` at `(x, u)`.
+pub fn dynamics<M: Dynamics<NX, NU>, const NX: usize, const NU: usize>(
+    model: &M,
+    x: &SVector<f64, NX>,
+    u: &SVector<f64, NU>,
+    opts: &FdOptions,
+) -> CheckSummary {
+    let w: Vec<f64> = x.iter().chain(u.iter()).copied().collect();
+    let mut s = vector_function("dynamics", &DynamicsFn::<M, NX, NU>(model), &w, opts);
+    // The one-pass linearisation the planner uses.
+    let (_, a, b) = crate::linearize(model, x, u);
+    let ab = DMatrix::from_fn(
+        NX,
+        NX + NU,
+        |i, j| if j < NX { a[(i, j)] } else { b[(i, j - NX)] },
+    );
+    let fd = fd_jacobian(
+        |w, y| DynamicsFn::<M, NX, NU>(model).eval::<f64>(w, y),
+        &w,
+        NX,
+        opts,
+    );
+    s.push("dynamics: [A B] from linearize", &ab, &fd);
+    s
+}
+
+/// Checks `H`, the gradient of the noise variances and the second
+/// derivatives of `h` at `x`.
+pub fn sensor<S: Observation<NX>, const NX: usize>(
+    sensor: &S,
+    x: &SVector<f64, NX>,
+    opts: &FdOptions,
+) -> CheckSummary {
+    let mut s = vector_function("sensor", &SensorFn::<S, NX>(sensor), x.as_slice(), opts);
+    let (_, h, _) = crate::linearize_sensor(sensor, x);
+    let nz = sensor.nz();
+    let fd = fd_jacobian(
+        |w, y| SensorFn::<S, NX>(sensor).eval::<f64>(w, y),
+        x.as_slice(),
+        2 * nz,
+        opts,
+    );
+    s.push(
+        "sensor: H from linearize_sensor",
+        &h,
+        &fd.rows(0, nz).into_owned(),
+    );
+    s
+}
+
+/// Checks the covariance step's Jacobian and second derivatives with respect
+/// to the packed stage vector `w = [x_{t-1}; u_{t-1}; P+_{t-1}; x_t]`.
+pub fn covariance_step<M, S, const NX: usize, const NU: usize>(
+    model: &BeliefModel<M, S, NX, NU>,
+    w: &[f64],
+    opts: &FdOptions,
+) -> CheckSummary
+where
+    M: Dynamics<NX, NU>,
+    S: Observation<NX>,
+{
+    vector_function("covariance step", &model.covariance_step_fn(), w, opts)
+}
+
+/// Checks a stage cost's gradient and Hessian at `[x_t; P+_t (packed); u_{t-1}]`.
+pub fn stage_cost<C: Cost<NX, NU>, const NX: usize, const NU: usize>(
+    cost: &C,
+    t: usize,
+    w: &[f64],
+    opts: &FdOptions,
+) -> CheckSummary {
+    vector_function("stage cost", &StageCostFn::<C, NX, NU> { cost, t }, w, opts)
+}
