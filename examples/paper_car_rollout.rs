@@ -11,8 +11,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let model = paper_car::belief_model(1.0)?;
     let controls = vec![Vector2::zeros(); paper_car::HORIZON];
     let traj = model.rollout(&paper_car::start(), &controls)?;
-    println!("paper-car nominal belief rollout, u = 0, K = {}", paper_car::HORIZON);
-    println!("{:>3} {:>8} {:>8} {:>8} {:>11} {:>11}", "t", "px", "py", "theta", "tr(P-)", "tr(P+)");
+    println!(
+        "paper-car nominal belief rollout, u = 0, K = {}",
+        paper_car::HORIZON
+    );
+    println!(
+        "{:>3} {:>8} {:>8} {:>8} {:>11} {:>11}",
+        "t", "px", "py", "theta", "tr(P-)", "tr(P+)"
+    );
     for t in 0..=paper_car::HORIZON {
         let x = traj.states[t];
         println!(

@@ -94,6 +94,29 @@ pub struct BeliefModel<M, S, const NX: usize, const NU: usize> {
     p0: SMatrix<f64, NX, NX>,
 }
 
+impl<M, S, const NX: usize, const NU: usize> BeliefModel<M, S, NX, NU> {
+    /// The motion model.
+    pub fn dynamics(&self) -> &M {
+        &self.dynamics
+    }
+    /// The sensor.
+    pub fn sensor(&self) -> &S {
+        &self.sensor
+    }
+    /// The noise description.
+    pub fn noise(&self) -> &Noise<NX> {
+        &self.noise
+    }
+    /// Per-step process noise covariance `Q = eps^2 G Sigma_w G^T`.
+    pub fn process_noise(&self) -> &SMatrix<f64, NX, NX> {
+        &self.q
+    }
+    /// Initial covariance `P+_0 = eps^2 Sigma_x0`.
+    pub fn initial_covariance(&self) -> &SMatrix<f64, NX, NX> {
+        &self.p0
+    }
+}
+
 impl<M: Dynamics<NX, NU>, S: Observation<NX>, const NX: usize, const NU: usize>
     BeliefModel<M, S, NX, NU>
 {
@@ -126,26 +149,6 @@ impl<M: Dynamics<NX, NU>, S: Observation<NX>, const NX: usize, const NU: usize>
         })
     }
 
-    /// The motion model.
-    pub fn dynamics(&self) -> &M {
-        &self.dynamics
-    }
-    /// The sensor.
-    pub fn sensor(&self) -> &S {
-        &self.sensor
-    }
-    /// The noise description.
-    pub fn noise(&self) -> &Noise<NX> {
-        &self.noise
-    }
-    /// Per-step process noise covariance `Q = eps^2 G Sigma_w G^T`.
-    pub fn process_noise(&self) -> &SMatrix<f64, NX, NX> {
-        &self.q
-    }
-    /// Initial covariance `P+_0 = eps^2 Sigma_x0`.
-    pub fn initial_covariance(&self) -> &SMatrix<f64, NX, NX> {
-        &self.p0
-    }
     /// A copy with another noise scale `eps` (validated).
     pub fn with_eps(&self, eps: f64) -> Result<Self, ModelError>
     where

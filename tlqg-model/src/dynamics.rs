@@ -70,6 +70,19 @@ pub trait Dynamics<const NX: usize, const NU: usize> {
     fn name(&self) -> &str {
         "model"
     }
+
+    /// An upper bound on how far the position can travel in `horizon` steps
+    /// from `x0` with controls in the ball `|u| <= control_radius`, if the
+    /// model knows one. The planner rejects a goal beyond it before solving.
+    /// Default: unknown.
+    fn max_travel(
+        &self,
+        _x0: &SVector<f64, NX>,
+        _horizon: usize,
+        _control_radius: f64,
+    ) -> Option<f64> {
+        None
+    }
 }
 
 /// Value `f(x, u)`, `A = df/dx` and `B = df/du`, from one chunked dual pass
@@ -109,6 +122,15 @@ impl Dynamics<3, 2> for Unicycle {
     }
     fn name(&self) -> &str {
         "unicycle"
+    }
+    /// The speed is at most `|u| <= r_u`, so the path is at most `K dt r_u` long.
+    fn max_travel(
+        &self,
+        _x0: &SVector<f64, 3>,
+        horizon: usize,
+        control_radius: f64,
+    ) -> Option<f64> {
+        Some(horizon as f64 * self.dt * control_radius)
     }
 }
 
@@ -150,6 +172,15 @@ impl Dynamics<4, 2> for Bicycle {
     fn name(&self) -> &str {
         "bicycle"
     }
+    /// The speed is at most `|u| <= r_u`, so the path is at most `K dt r_u` long.
+    fn max_travel(
+        &self,
+        _x0: &SVector<f64, 4>,
+        horizon: usize,
+        control_radius: f64,
+    ) -> Option<f64> {
+        Some(horizon as f64 * self.dt * control_radius)
+    }
 }
 
 /// A planar point (single integrator): `x_{t+1} = x_t + dt u`, `x, u` in R^2.
@@ -168,6 +199,15 @@ impl Dynamics<2, 2> for Point {
     }
     fn name(&self) -> &str {
         "point"
+    }
+    /// The speed is at most `|u| <= r_u`, so the path is at most `K dt r_u` long.
+    fn max_travel(
+        &self,
+        _x0: &SVector<f64, 2>,
+        horizon: usize,
+        control_radius: f64,
+    ) -> Option<f64> {
+        Some(horizon as f64 * self.dt * control_radius)
     }
 }
 
@@ -211,5 +251,11 @@ impl Dynamics<4, 2> for DoubleIntegrator {
     }
     fn name(&self) -> &str {
         "double_integrator"
+    }
+    /// `p_K = p_0 + K dt v_0 + sum_t dt^2 (K - t - 1/2) a_t`, so the travel is at
+    /// most `K dt |v_0| + r_u (K dt)^2 / 2`.
+    fn max_travel(&self, x0: &SVector<f64, 4>, horizon: usize, control_radius: f64) -> Option<f64> {
+        let kt = horizon as f64 * self.dt;
+        Some(kt * x0[2].hypot(x0[3]) + 0.5 * control_radius * kt * kt)
     }
 }

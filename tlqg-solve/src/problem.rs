@@ -1,0 +1,430 @@
+//! Building Problem 2: model, costs, constraints, horizon and initial belief.
+
+use crate::error::{SolveError, invalid};
+use nalgebra::SVector;
+use tlqg_model::{BeliefModel, Cost, Dynamics, Observation, Scalar};
+
+/// The goal ball `|x_K - x_g|_2 <= r_g` (problem.md; on the whole state).
+#[derive(Clone, Debug, PartialEq)]
+pub struct GoalBall<const NX: usize> {
+    /// Goal state `x_g`.
+    pub center: SVector<f64, NX>,
+    /// Radius `r_g > 0`.
+    pub radius: f64,
+}
+
+/// A circular keep-out zone `|p(x_t) - o|_2 >= rho` for `t = 1..K`, with `p`
+/// the model's planar position.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct KeepOut {
+    /// Centre `o`.
+    pub center: [f64; 2],
+    /// Radius `rho > 0`.
+    pub radius: f64,
+}
+
+/// Box bounds `lower <= v <= upper` (use infinities for open sides).
+#[derive(Clone, Debug, PartialEq)]
+pub struct BoxBounds<const N: usize> {
+    /// Lower bounds.
+    pub lower: SVector<f64, N>,
+    /// Upper bounds.
+    pub upper: SVector<f64, N>,
+}
+
+/// Constraints of the user's own, `g_i(t, x_t, u_{t-1}) <= 0` for every
+/// stage `t = 1..K`, written once for any scalar type; the solver
+/// linearises them each iteration.
+pub trait StageConstraints<const NX: usize, const NU: usize> {
+    /// Number of constraints per stage.
+    fn count(&self) -> usize;
+    /// Value of constraint `i` at stage `t` (feasible when `<= 0`).
+    fn eval<D: Scalar>(&self, i: usize, t: usize, x: &SVector<D, NX>, u: &SVector<D, NU>) -> D;
+    /// A name for messages.
+    fn name(&self, i: usize) -> String {
+        format!("user constraint {i}")
+    }
+}
+
+/// No user constraints.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct NoConstraints;
+
+impl<const NX: usize, const NU: usize> StageConstraints<NX, NU> for NoConstraints {
+    fn count(&self) -> usize {
+        0
+    }
+    fn eval<D: Scalar>(&self, _i: usize, _t: usize, _x: &SVector<D, NX>, _u: &SVector<D, NU>) -> D {
+        D::from(0.0)
+    }
+}
+
+/// A validated instance of problem.md's Problem 2 (plus the user's costs and
+/// constraints). Make one with [`Problem::builder`].
+#[derive(Clone, Debug)]
+pub struct Problem<M, S, C, G, const NX: usize, const NU: usize> {
+    pub(crate) model: BeliefModel<M, S, NX, NU>,
+    pub(crate) cost: C,
+    pub(crate) constraints: G,
+    pub(crate) horizon: usize,
+    pub(crate) start: SVector<f64, NX>,
+    pub(crate) goal: Option<GoalBall<NX>>,
+    pub(crate) control_radius: Option<f64>,
+    pub(crate) keep_out: Vec<KeepOut>,
+    pub(crate) state_bounds: Option<BoxBounds<NX>>,
+    pub(crate) control_bounds: Option<BoxBounds<NU>>,
+    pub(crate) position: Option<(usize, usize)>,
+}
+
+impl<M, S, C, G, const NX: usize, const NU: usize> Problem<M, S, C, G, NX, NU> {
+    /// The belief model.
+    pub fn model(&self) -> &BeliefModel<M, S, NX, NU> {
+        &self.model
+    }
+    /// The cost.
+    pub fn cost(&self) -> &C {
+        &self.cost
+    }
+    /// The user constraints.
+    pub fn constraints(&self) -> &G {
+        &self.constraints
+    }
+    /// Horizon `K`.
+    pub fn horizon(&self) -> usize {
+        self.horizon
+    }
+    /// Initial mean `xbar_0`.
+    pub fn start(&self) -> &SVector<f64, NX> {
+        &self.start
+    }
+    /// The goal ball, if any.
+    pub fn goal(&self) -> Option<&GoalBall<NX>> {
+        self.goal.as_ref()
+    }
+    /// The control radius `r_u`, if any.
+    pub fn control_radius(&self) -> Option<f64> {
+        self.control_radius
+    }
+    /// The keep-out zones.
+    pub fn keep_out(&self) -> &[KeepOut] {
+        &self.keep_out
+    }
+    /// State box bounds, if any.
+    pub fn state_bounds(&self) -> Option<&BoxBounds<NX>> {
+        self.state_bounds.as_ref()
+    }
+    /// Control box bounds, if any.
+    pub fn control_bounds(&self) -> Option<&BoxBounds<NU>> {
+        self.control_bounds.as_ref()
+    }
+    /// State indices of the planar position used by keep-out zones.
+    pub fn position_indices(&self) -> Option<(usize, usize)> {
+        self.position
+    }
+}
+
+impl<M, S, C, G, const NX: usize, const NU: usize> Problem<M, S, C, G, NX, NU>
+where
+    M: Dynamics<NX, NU> + Clone,
+    S: Observation<NX> + Clone,
+    C: Cost<NX, NU> + Clone,
+    G: StageConstraints<NX, NU> + Clone,
+{
+    /// The same problem from another start over another horizon (for
+    /// replanning from the current belief), validated again.
+    pub fn replan_from(&self, start: SVector<f64, NX>, horizon: usize) -> Result<Self, SolveError> {
+        let mut p = self.clone();
+        p.start = start;
+        p.horizon = horizon;
+        p.validate()?;
+        Ok(p)
+    }
+
+    /// The same problem with another belief model (for instance another
+    /// noise scale `eps` or initial covariance), validated again.
+    pub fn with_model(&self, model: BeliefModel<M, S, NX, NU>) -> Result<Self, SolveError> {
+        let mut p = self.clone();
+        p.model = model;
+        p.validate()?;
+        Ok(p)
+    }
+
+    fn validate(&self) -> Result<(), SolveError> {
+        if self.horizon == 0 {
+            return Err(invalid("horizon", 0, "at least 1"));
+        }
+        for i in 0..NX {
+            if !self.start[i].is_finite() {
+                return Err(invalid(format!("start[{i}]"), self.start[i], "finite"));
+            }
+        }
+        self.cost.validate()?;
+        if let Some(g) = &self.goal {
+            for i in 0..NX {
+                if !g.center[i].is_finite() {
+                    return Err(invalid(format!("goal[{i}]"), g.center[i], "finite"));
+                }
+            }
+            if !(g.radius.is_finite() && g.radius > 0.0) {
+                return Err(invalid("goal radius", g.radius, "positive and finite"));
+            }
+        }
+        if let Some(r) = self.control_radius {
+            if !(r.is_finite() && r > 0.0) {
+                return Err(invalid("control radius", r, "positive and finite"));
+            }
+        }
+        if !self.keep_out.is_empty() && self.position.is_none() {
+            return Err(invalid(
+                "keep-out zones",
+                "given",
+                "used with a model that has a planar position",
+            ));
+        }
+        for (j, z) in self.keep_out.iter().enumerate() {
+            for (k, c) in z.center.iter().enumerate() {
+                if !c.is_finite() {
+                    return Err(invalid(
+                        format!("keep-out zone {j} centre[{k}]"),
+                        c,
+                        "finite",
+                    ));
+                }
+            }
+            if !(z.radius.is_finite() && z.radius > 0.0) {
+                return Err(invalid(
+                    format!("keep-out zone {j} radius"),
+                    z.radius,
+                    "positive and finite",
+                ));
+            }
+            let (ix, iy) = self.position.expect("checked above");
+            let (x, y) = (self.start[ix], self.start[iy]);
+            let d = (x - z.center[0]).hypot(y - z.center[1]);
+            if d < z.radius {
+                return Err(SolveError::StartInKeepOut {
+                    zone: j,
+                    x,
+                    y,
+                    cx: z.center[0],
+                    cy: z.center[1],
+                    radius: z.radius,
+                    depth: z.radius - d,
+                });
+            }
+        }
+        check_box(
+            "state bounds",
+            self.state_bounds.as_ref(),
+            Some(&self.start),
+        )?;
+        check_box::<NU>("control bounds", self.control_bounds.as_ref(), None)?;
+        // A goal plainly out of reach, for models that know their reach.
+        if let (Some(g), Some(r_u), Some((ix, iy))) =
+            (&self.goal, self.control_radius, self.position)
+        {
+            if let Some(reach) = self
+                .model
+                .dynamics()
+                .max_travel(&self.start, self.horizon, r_u)
+            {
+                let d =
+                    (g.center[ix] - self.start[ix]).hypot(g.center[iy] - self.start[iy]) - g.radius;
+                if d > reach {
+                    return Err(SolveError::GoalOutOfReach {
+                        distance: d,
+                        reach,
+                        shortfall: d - reach,
+                        horizon: self.horizon,
+                        control_radius: r_u,
+                    });
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+fn check_box<const N: usize>(
+    what: &str,
+    b: Option<&BoxBounds<N>>,
+    start: Option<&SVector<f64, N>>,
+) -> Result<(), SolveError> {
+    let Some(b) = b else { return Ok(()) };
+    for i in 0..N {
+        if b.lower[i].is_nan() || b.upper[i].is_nan() {
+            return Err(invalid(
+                format!("{what}[{i}]"),
+                "NaN",
+                "a number or an infinity",
+            ));
+        }
+        if b.lower[i] > b.upper[i] {
+            return Err(invalid(
+                format!("{what}[{i}]"),
+                format!("[{}, {}]", b.lower[i], b.upper[i]),
+                "a non-empty interval",
+            ));
+        }
+        if let Some(s) = start {
+            if s[i] < b.lower[i] || s[i] > b.upper[i] {
+                return Err(invalid(
+                    format!("start[{i}]"),
+                    s[i],
+                    format!("within the {what}"),
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Builds a [`Problem`]; [`build`](ProblemBuilder::build) validates it.
+///
+/// ```
+/// use tlqg_solve::Problem;
+/// use tlqg_model::{BeliefModel, CostSum, Noise, RangeBearing, Unicycle};
+/// use nalgebra::{Matrix2, Vector3};
+///
+/// let model = BeliefModel::new(
+///     Unicycle { dt: 0.1 },
+///     RangeBearing::new(vec![[1.2, 0.4], [4.0, 0.6]], 0.01, 0.1),
+///     Noise::diagonal(1.0, [0.01; 3], [0.01; 3]),
+/// )?;
+/// let problem = Problem::builder(model, CostSum::paper(Matrix2::identity() * 0.02))
+///     .horizon(40)
+///     .start(Vector3::new(2.0, -1.0, 0.0))
+///     .goal(Vector3::new(3.0, 1.0, 0.0), 0.1)
+///     .control_radius(1.5)
+///     .keep_out([2.4, 0.1], 0.4)
+///     .build()?;
+/// assert_eq!(problem.horizon(), 40);
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
+#[derive(Clone, Debug)]
+pub struct ProblemBuilder<M, S, C, G, const NX: usize, const NU: usize> {
+    p: Problem<M, S, C, G, NX, NU>,
+    start_set: bool,
+}
+
+impl<M: Dynamics<NX, NU>, S, C, const NX: usize, const NU: usize>
+    Problem<M, S, C, NoConstraints, NX, NU>
+{
+    /// Starts a problem from a belief model and a cost (for problem.md's
+    /// objective, `CostSum::paper(W_u)`). Horizon and start are required.
+    pub fn builder(
+        model: BeliefModel<M, S, NX, NU>,
+        cost: C,
+    ) -> ProblemBuilder<M, S, C, NoConstraints, NX, NU> {
+        let position = model.dynamics().position_indices();
+        ProblemBuilder {
+            p: Problem {
+                model,
+                cost,
+                constraints: NoConstraints,
+                horizon: 0,
+                start: SVector::zeros(),
+                goal: None,
+                control_radius: None,
+                keep_out: Vec::new(),
+                state_bounds: None,
+                control_bounds: None,
+                position,
+            },
+            start_set: false,
+        }
+    }
+}
+
+impl<M, S, C, G, const NX: usize, const NU: usize> ProblemBuilder<M, S, C, G, NX, NU>
+where
+    M: Dynamics<NX, NU> + Clone,
+    S: Observation<NX> + Clone,
+    C: Cost<NX, NU> + Clone,
+    G: StageConstraints<NX, NU> + Clone,
+{
+    /// Horizon `K >= 1`.
+    pub fn horizon(mut self, k: usize) -> Self {
+        self.p.horizon = k;
+        self
+    }
+    /// Initial mean `xbar_0` (the covariance comes from the model's noise).
+    pub fn start(mut self, x0: SVector<f64, NX>) -> Self {
+        self.p.start = x0;
+        self.start_set = true;
+        self
+    }
+    /// Goal ball `|x_K - x_g| <= r_g`.
+    pub fn goal(mut self, center: SVector<f64, NX>, radius: f64) -> Self {
+        self.p.goal = Some(GoalBall { center, radius });
+        self
+    }
+    /// Control ball `|u_t| <= r_u` for every `t`.
+    pub fn control_radius(mut self, r_u: f64) -> Self {
+        self.p.control_radius = Some(r_u);
+        self
+    }
+    /// Adds a circular keep-out zone.
+    pub fn keep_out(mut self, center: [f64; 2], radius: f64) -> Self {
+        self.p.keep_out.push(KeepOut { center, radius });
+        self
+    }
+    /// Box bounds on every state `x_1..x_K`.
+    pub fn state_bounds(mut self, lower: SVector<f64, NX>, upper: SVector<f64, NX>) -> Self {
+        self.p.state_bounds = Some(BoxBounds { lower, upper });
+        self
+    }
+    /// Box bounds on every control.
+    pub fn control_bounds(mut self, lower: SVector<f64, NU>, upper: SVector<f64, NU>) -> Self {
+        self.p.control_bounds = Some(BoxBounds { lower, upper });
+        self
+    }
+    /// Overrides the state indices of the planar position used by keep-out zones.
+    pub fn position_indices(mut self, ix: usize, iy: usize) -> Self {
+        self.p.position = Some((ix, iy));
+        self
+    }
+    /// Replaces the user constraints.
+    pub fn constraints<G2: StageConstraints<NX, NU> + Clone>(
+        self,
+        g: G2,
+    ) -> ProblemBuilder<M, S, C, G2, NX, NU> {
+        let p = self.p;
+        ProblemBuilder {
+            p: Problem {
+                model: p.model,
+                cost: p.cost,
+                constraints: g,
+                horizon: p.horizon,
+                start: p.start,
+                goal: p.goal,
+                control_radius: p.control_radius,
+                keep_out: p.keep_out,
+                state_bounds: p.state_bounds,
+                control_bounds: p.control_bounds,
+                position: p.position,
+            },
+            start_set: self.start_set,
+        }
+    }
+
+    /// Validates everything and returns the problem, or an error naming the
+    /// item: a horizon of 0, a missing or non-finite start, a non-positive
+    /// radius, a start inside a keep-out zone, a goal out of reach, ...
+    pub fn build(self) -> Result<Problem<M, S, C, G, NX, NU>, SolveError> {
+        if !self.start_set {
+            return Err(invalid("start", "missing", "given with .start(x0)"));
+        }
+        if let Some((ix, iy)) = self.p.position {
+            if ix >= NX || iy >= NX {
+                return Err(invalid(
+                    "position indices",
+                    format!("({ix}, {iy})"),
+                    format!("below the state size {NX}"),
+                ));
+            }
+        }
+        self.p.validate()?;
+        Ok(self.p)
+    }
+}

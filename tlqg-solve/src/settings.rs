@@ -1,0 +1,101 @@
+//! Solver settings: a struct with documented defaults, validated once.
+
+use crate::error::{SolveError, invalid};
+use std::time::Duration;
+
+/// How the Lagrangian Hessian of the SQP subproblems is formed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum HessianMode {
+    /// Exact second derivatives (nested duals) of every stage's constraints
+    /// and costs, each stage's block projected onto the positive
+    /// semidefinite cone (eigenvalues below zero set to zero), so the
+    /// subproblem stays convex and the block-banded structure is kept.
+    ExactProjected,
+    /// Only the costs' exact Hessians, constraint curvature dropped (a
+    /// Gauss-Newton-like, structure-preserving approximation).
+    CostOnly,
+}
+
+/// Settings of [`solve`](crate::solve). Every field has a documented default
+/// and [`Settings::validate`] checks them.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Settings {
+    /// Iteration limit. Default 200.
+    pub max_iter: usize,
+    /// Wall-time limit. Default 60 s.
+    pub max_time: Duration,
+    /// Tolerance on the largest constraint violation (same unit as the
+    /// constraint). Default `1e-8`.
+    pub tol_primal: f64,
+    /// Tolerance on the largest entry of the Lagrangian gradient. Default `1e-6`.
+    pub tol_dual: f64,
+    /// Tolerance on the largest complementarity product. Default `1e-7`.
+    pub tol_compl: f64,
+    /// Hessian of the subproblems. Default [`HessianMode::ExactProjected`].
+    pub hessian: HessianMode,
+    /// Initial exact-penalty weight of the l1 merit function and of the
+    /// elastic slacks. Default 10.
+    pub penalty_init: f64,
+    /// Armijo constant of the backtracking line search. Default `1e-4`.
+    pub armijo: f64,
+    /// Smallest step length tried before the line search gives up. Default `1e-8`.
+    pub min_step: f64,
+    /// Regularisation added to the Hessian diagonal. Default `1e-8`.
+    pub regularization: f64,
+    /// Print the iteration table to standard error. Default false (use an
+    /// [`Observer`](crate::Observer) for other destinations).
+    pub verbose: bool,
+}
+
+impl Default for Settings {
+    fn default() -> Self {
+        Self {
+            max_iter: 200,
+            max_time: Duration::from_secs(60),
+            tol_primal: 1e-8,
+            tol_dual: 1e-6,
+            tol_compl: 1e-7,
+            hessian: HessianMode::ExactProjected,
+            penalty_init: 10.0,
+            armijo: 1e-4,
+            min_step: 1e-8,
+            regularization: 1e-8,
+            verbose: false,
+        }
+    }
+}
+
+impl Settings {
+    /// Checks every field.
+    pub fn validate(&self) -> Result<(), SolveError> {
+        let pos = |what: &str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(invalid(what, v, "positive and finite"))
+            }
+        };
+        if self.max_iter == 0 {
+            return Err(invalid("settings.max_iter", 0, "at least 1"));
+        }
+        if self.max_time.is_zero() {
+            return Err(invalid("settings.max_time", "0 s", "positive"));
+        }
+        pos("settings.tol_primal", self.tol_primal)?;
+        pos("settings.tol_dual", self.tol_dual)?;
+        pos("settings.tol_compl", self.tol_compl)?;
+        pos("settings.penalty_init", self.penalty_init)?;
+        pos("settings.min_step", self.min_step)?;
+        if !(self.armijo > 0.0 && self.armijo < 0.5) {
+            return Err(invalid("settings.armijo", self.armijo, "in (0, 0.5)"));
+        }
+        if !(self.regularization.is_finite() && self.regularization >= 0.0) {
+            return Err(invalid(
+                "settings.regularization",
+                self.regularization,
+                "non-negative and finite",
+            ));
+        }
+        Ok(())
+    }
+}
