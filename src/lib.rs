@@ -48,6 +48,40 @@ pub mod paper_car {
         Vector3::new(3.0, 1.0, 0.0)
     }
 
+    /// Problem 2 for paper-car at noise scale `eps` and horizon `k` (with
+    /// `dt = 4 / k` unless `k = 40`, as in the K sweep).
+    pub fn problem(
+        eps: f64,
+        k: usize,
+    ) -> Result<
+        tlqg_solve::Problem<
+            Unicycle,
+            RangeBearing,
+            tlqg_model::CostSum<tlqg_model::BuiltinCost<2>>,
+            tlqg_solve::NoConstraints,
+            3,
+            2,
+        >,
+        tlqg_solve::SolveError,
+    > {
+        let dt = 4.0 / k as f64;
+        let model = BeliefModel::new(
+            Unicycle { dt },
+            RangeBearing::new(LANDMARKS.to_vec(), 0.01, 0.1),
+            Noise::diagonal(eps, [0.01; 3], [0.01; 3]),
+        )?;
+        tlqg_solve::Problem::builder(
+            model,
+            tlqg_model::CostSum::paper(nalgebra::Matrix2::identity() * CONTROL_WEIGHT),
+        )
+        .horizon(k)
+        .start(start())
+        .goal(goal(), GOAL_RADIUS)
+        .control_radius(CONTROL_RADIUS)
+        .keep_out(KEEP_OUT.0, KEEP_OUT.1)
+        .build()
+    }
+
     /// Unicycle, range-bearing sensor and noise at scale `eps`.
     pub fn belief_model(eps: f64) -> Result<BeliefModel<Unicycle, RangeBearing, 3, 2>, ModelError> {
         BeliefModel::new(

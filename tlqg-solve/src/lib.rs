@@ -26,6 +26,7 @@ mod plan;
 mod problem;
 mod qp;
 mod settings;
+mod sqp;
 mod transcription;
 
 pub use error::SolveError;
@@ -36,3 +37,4 @@ pub use problem::{
 };
 pub use qp::{ClarabelBackend, Cone, ConicBackend, ConicQp, QpSolution, QpStatus};
 pub use settings::{HessianMode, Settings};
+pub use sqp::{InitialGuess, solve, solve_with};

@@ -42,6 +42,11 @@ pub struct Settings {
     pub min_step: f64,
     /// Regularisation added to the Hessian diagonal. Default `1e-8`.
     pub regularization: f64,
+    /// Initial trust-region radius on the control steps, as a fraction of
+    /// the control scale (`r_u / sqrt(nu)`, else half the control box, else
+    /// 1). It grows after full steps that reach it and shrinks to cut
+    /// steps. Default 0.25.
+    pub trust_region_init: f64,
     /// Print the iteration table to standard error. Default false (use an
     /// [`Observer`](crate::Observer) for other destinations).
     pub verbose: bool,
@@ -60,6 +65,7 @@ impl Default for Settings {
             armijo: 1e-4,
             min_step: 1e-8,
             regularization: 1e-8,
+            trust_region_init: 0.25,
             verbose: false,
         }
     }
@@ -86,6 +92,7 @@ impl Settings {
         pos("settings.tol_compl", self.tol_compl)?;
         pos("settings.penalty_init", self.penalty_init)?;
         pos("settings.min_step", self.min_step)?;
+        pos("settings.trust_region_init", self.trust_region_init)?;
         if !(self.armijo > 0.0 && self.armijo < 0.5) {
             return Err(invalid("settings.armijo", self.armijo, "in (0, 0.5)"));
         }

@@ -77,7 +77,8 @@ impl Layout {
         let n_slack = usize::from(has_goal) + k * (nk + ng);
         let n = n_main + n_slack;
         let n_eq = k * (nx + m);
-        let n_nonneg = k * (nk + ng) + n_slack + k * (bx.len() + bu.len());
+        // ... plus the trust-region box |du| <= Delta (two rows per control).
+        let n_nonneg = k * (nk + ng) + n_slack + k * (bx.len() + bu.len()) + 2 * k * nu;
         let mut rows = n_eq + n_nonneg;
         let mut cones = vec![Cone::Zero(n_eq)];
         if n_nonneg > 0 {
@@ -165,6 +166,10 @@ impl Layout {
             + (t - 1) * self.bu.len()
             + idx
     }
+    /// Trust-region rows of control `i` at stage `t`: `+du <= Delta` then `-du <= Delta`.
+    pub fn tr_row(&self, t: usize, i: usize) -> usize {
+        self.bu_row(self.k + 1, 0) + 2 * ((t - 1) * self.nu + i)
+    }
     pub fn goal_row(&self) -> usize {
         self.n_eq + self.n_nonneg
     }
@@ -210,10 +215,6 @@ impl Layout {
         } else {
             nx + m + (i - nx - m)
         }
-    }
-    /// Global column of window index `a` of stage `t`, if it is a variable.
-    pub fn gidx(&self, t: usize, a: usize) -> Option<usize> {
-        ((t - 1) * self.nb + a).checked_sub(self.nx + self.m)
     }
 }
 

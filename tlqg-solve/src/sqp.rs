@@ -1,0 +1,1747 @@
+//! The SQP loop: evaluation, subproblem assembly, merit line search,
+//! termination.
+
+use crate::error::SolveError;
+use crate::observer::{IterationRecord, Observer, TablePrinter};
+use crate::plan::{Multipliers, Plan, Residuals, Status, Timings, Violation};
+use crate::problem::{Problem, StageConstraints};
+use crate::qp::{ClarabelBackend, ConicBackend, ConicQp, QpStatus};
+use crate::settings::{HessianMode, Settings};
+use crate::transcription::{Layout, ObjFn, StageFn};
+use faer::sparse::{Pair, SparseColMat, SymbolicSparseColMat};
+use nalgebra::{DMatrix, DVector as DVec, SMatrix, SVector};
+use std::time::Instant;
+use tlqg_ad::{HessianWorkspace, JacobianWorkspace, hessian_weighted, jacobian};
+use tlqg_model::sym::{pack, sym_len};
+use tlqg_model::{Cost, Dynamics, ModelError, Observation};
+
+/// Where the iteration starts.
+#[derive(Clone, Copy, Debug)]
+pub enum InitialGuess<'a, const NX: usize, const NU: usize> {
+    /// problem.md's default: `u = 0`, states and covariances rolled out.
+    Default,
+    /// These controls, states and covariances rolled out from them.
+    Controls(&'a [SVector<f64, NU>]),
+    /// A previous plan of the same horizon: its controls and states
+    /// (primal) and its multipliers (dual).
+    Warm(&'a Plan<NX, NU>),
+}
+
+/// Solves `problem` from problem.md's default guess.
+pub fn solve<M, S, C, G, const NX: usize, const NU: usize>(
+    problem: &Problem<M, S, C, G, NX, NU>,
+    settings: &Settings,
+) -> Result<Plan<NX, NU>, SolveError>
+where
+    M: Dynamics<NX, NU>,
+    S: Observation<NX>,
+    C: Cost<NX, NU>,
+    G: StageConstraints<NX, NU>,
+{
+    let mut printer = TablePrinter::stderr();
+    let obs: &mut dyn Observer = if settings.verbose {
+        &mut printer
+    } else {
+        &mut ()
+    };
+    solve_with(
+        problem,
+        settings,
+        InitialGuess::Default,
+        obs,
+        &mut ClarabelBackend::default(),
+    )
+}
+
+/// Solves `problem` from `guess`, reporting to `observer`, with the conic
+/// subproblems solved by `backend`.
+pub fn solve_with<M, S, C, G, const NX: usize, const NU: usize>(
+    problem: &Problem<M, S, C, G, NX, NU>,
+    settings: &Settings,
+    guess: InitialGuess<'_, NX, NU>,
+    observer: &mut dyn Observer,
+    backend: &mut dyn ConicBackend,
+) -> Result<Plan<NX, NU>, SolveError>
+where
+    M: Dynamics<NX, NU>,
+    S: Observation<NX>,
+    C: Cost<NX, NU>,
+    G: StageConstraints<NX, NU>,
+{
+    settings.validate()?;
+    let mut sqp = Sqp::new(problem, settings, guess)?;
+    Ok(sqp.run(observer, backend))
+}
+
+/// The primal iterate: states and controls are free, covariances always
+/// the exact recursion of the states and controls.
+#[derive(Clone, Debug)]
+struct Iterate<const NX: usize, const NU: usize> {
+    x: Vec<SVector<f64, NX>>,
+    u: Vec<SVector<f64, NU>>,
+    p: Vec<SMatrix<f64, NX, NX>>,
+    prior: Vec<SMatrix<f64, NX, NX>>,
+}
+
+/// Objective and constraint measures of an iterate.
+#[derive(Clone, Copy, Debug, Default)]
+struct Measures {
+    objective: f64,
+    /// l1 sum of violations (the merit function's penalty term).
+    viol: f64,
+    /// Largest violation.
+    primal_inf: f64,
+}
+
+/// Per-stage derivative caches, allocated once.
+struct StageCache {
+    sval: Vec<f64>,
+    sjac: DMatrix<f64>,
+    shess: DMatrix<f64>,
+    oval: Vec<f64>,
+    ojac: DMatrix<f64>,
+    ohess: DMatrix<f64>,
+    w: Vec<f64>,
+    v: Vec<f64>,
+}
+
+struct Sqp<'a, M, S, C, G, const NX: usize, const NU: usize> {
+    prob: &'a Problem<M, S, C, G, NX, NU>,
+    set: &'a Settings,
+    lay: Layout,
+    it: Iterate<NX, NU>,
+    meas: Measures,
+    /// Multipliers in row order (covariance rows from the adjoint).
+    y: Vec<f64>,
+    stages: Vec<StageCache>,
+    jws: JacobianWorkspace,
+    hws: HessianWorkspace,
+    penalty: f64,
+    reg: f64,
+    /// Levenberg-Marquardt shift of the reduced control Hessian.
+    mu: f64,
+    /// l1 norm of the dynamics gaps of the current iterate.
+    gaps: f64,
+    /// Trust-region radius on the controls, in units of `control_scale`.
+    radius: f64,
+    /// Per-component control scale: `r_u / sqrt(NU)`, else half the box
+    /// width, else 1.
+    control_scale: [f64; NU],
+
+    /// Feedback gains `du = -K ds` of the last convexification sweep.
+    gains: Vec<DMatrix<f64>>,
+    a_sym: SymbolicSparseColMat<usize>,
+    a_ord: faer::sparse::Argsort<usize>,
+    p_sym: SymbolicSparseColMat<usize>,
+    p_ord: faer::sparse::Argsort<usize>,
+    a_vals: Vec<f64>,
+    p_vals: Vec<f64>,
+    q: Vec<f64>,
+    b: Vec<f64>,
+    start: Instant,
+    timings: Timings,
+    history: Vec<IterationRecord>,
+}
+
+/// A convexifying term added to a subproblem (see `Sqp::augment`).
+enum Aug {
+    /// `rho/2 (g + a^T d)^2` for the non-negative row `row`; `a` as `(column, value)`.
+    Row {
+        row: usize,
+        rho: f64,
+        g: f64,
+        a: Vec<(usize, f64)>,
+    },
+    /// `kappa/2 (|v + dv|^2 - r^2)` for the cone starting at `row`; `v` as `(column, value)`.
+    Ball {
+        row: usize,
+        kappa: f64,
+        radius: f64,
+        v: Vec<(usize, f64)>,
+    },
+}
+
+/// Collects `(row, col)` pairs or values in one fixed order.
+enum Emit<'v> {
+    Pattern(Vec<Pair<usize, usize>>),
+    Values(&'v mut Vec<f64>),
+}
+
+impl Emit<'_> {
+    #[inline]
+    fn push(&mut self, row: usize, col: usize, val: f64) {
+        match self {
+            Emit::Pattern(p) => p.push(Pair { row, col }),
+            Emit::Values(v) => v.push(val),
+        }
+    }
+}
+
+fn non_finite(what: &str, step: usize) -> Status {
+    Status::NonFiniteEvaluation {
+        step,
+        what: what.into(),
+    }
+}
+
+impl<'a, M, S, C, G, const NX: usize, const NU: usize> Sqp<'a, M, S, C, G, NX, NU>
+where
+    M: Dynamics<NX, NU>,
+    S: Observation<NX>,
+    C: Cost<NX, NU>,
+    G: StageConstraints<NX, NU>,
+{
+    fn new(
+        prob: &'a Problem<M, S, C, G, NX, NU>,
+        set: &'a Settings,
+        guess: InitialGuess<'_, NX, NU>,
+    ) -> Result<Self, SolveError> {
+        let lay = Layout::new(prob);
+        let k = lay.k;
+        let (u, x_guess, y_guess) = match guess {
+            InitialGuess::Default => (vec![SVector::zeros(); k], None, None),
+            InitialGuess::Controls(c) => {
+                if c.len() != k {
+                    return Err(SolveError::Guess {
+                        what: "controls".into(),
+                        expected: k,
+                        got: c.len(),
+                    });
+                }
+                (c.to_vec(), None, None)
+            }
+            InitialGuess::Warm(plan) => {
+                if plan.controls.len() != k || plan.states.len() != k + 1 {
+                    return Err(SolveError::Guess {
+                        what: "controls".into(),
+                        expected: k,
+                        got: plan.controls.len(),
+                    });
+                }
+                (
+                    plan.controls.clone(),
+                    Some(plan.states.clone()),
+                    Some(plan.multipliers.clone()),
+                )
+            }
+        };
+        for (t, ut) in u.iter().enumerate() {
+            for i in 0..NU {
+                if !ut[i].is_finite() {
+                    return Err(SolveError::InitialGuess(ModelError::NonFinite {
+                        what: format!("initial control u[{t}][{i}]"),
+                        value: ut[i],
+                    }));
+                }
+            }
+        }
+        // States: rolled out from the controls unless warm-started.
+        let x = match x_guess {
+            Some(mut xs) => {
+                xs[0] = prob.start;
+                xs
+            }
+            None => {
+                let traj = prob
+                    .model
+                    .rollout(&prob.start, &u)
+                    .map_err(SolveError::InitialGuess)?;
+                traj.states
+            }
+        };
+        let p0 = *prob.model.initial_covariance();
+        let mut it = Iterate {
+            x,
+            u,
+            p: vec![p0; k + 1],
+            prior: vec![p0; k + 1],
+        };
+        rollout_cov(prob, &mut it).map_err(|(step, what)| {
+            SolveError::InitialGuess(ModelError::NonFiniteEvaluation {
+                what,
+                step,
+                value: f64::NAN,
+            })
+        })?;
+        let (nw, nv) = (lay.nw(), lay.nv());
+        let no = 1 + lay.nk + lay.ng;
+        let ns = NX + sym_len(NX);
+        let stages = (0..k)
+            .map(|_| StageCache {
+                sval: vec![0.0; ns],
+                sjac: DMatrix::zeros(ns, nw),
+                shess: DMatrix::zeros(nw, nw),
+                oval: vec![0.0; no],
+                ojac: DMatrix::zeros(no, nv),
+                ohess: DMatrix::zeros(nv, nv),
+                w: vec![0.0; nw],
+                v: vec![0.0; nv],
+            })
+            .collect();
+        let mut s = Self {
+            prob,
+            set,
+            y: vec![0.0; lay.rows],
+            it,
+            meas: Measures::default(),
+            stages,
+            jws: JacobianWorkspace::new(),
+            hws: HessianWorkspace::new(),
+            penalty: set.penalty_init,
+            reg: set.regularization,
+            mu: 0.0,
+            gains: vec![DMatrix::zeros(NU, NX + sym_len(NX)); lay.k],
+            gaps: 0.0,
+            radius: set.trust_region_init,
+            control_scale: control_scale(prob),
+
+            a_sym: SymbolicSparseColMat::try_new_from_indices(1, 1, &[])
+                .expect("empty")
+                .0,
+            a_ord: SymbolicSparseColMat::try_new_from_indices(1, 1, &[])
+                .expect("empty")
+                .1,
+            p_sym: SymbolicSparseColMat::try_new_from_indices(1, 1, &[])
+                .expect("empty")
+                .0,
+            p_ord: SymbolicSparseColMat::try_new_from_indices(1, 1, &[])
+                .expect("empty")
+                .1,
+            a_vals: Vec::new(),
+            p_vals: Vec::new(),
+            q: vec![0.0; lay.n],
+            b: vec![0.0; lay.rows],
+            lay,
+            start: Instant::now(),
+            timings: Timings::default(),
+            history: Vec::new(),
+        };
+        s.build_patterns();
+        if let Some(mult) = y_guess {
+            s.warm_duals(&mult);
+        }
+        s.meas = measure(prob, &s.lay, &s.it);
+        Ok(s)
+    }
+
+    /// Fixes the sparsity patterns of `A` and `P` once.
+    fn build_patterns(&mut self) {
+        let mut e = Emit::Pattern(Vec::new());
+        self.emit_a(&mut e);
+        let Emit::Pattern(pairs) = e else {
+            unreachable!()
+        };
+        let (sym, ord) =
+            SymbolicSparseColMat::try_new_from_indices(self.lay.rows, self.lay.n, &pairs)
+                .expect("A pattern");
+        self.a_sym = sym;
+        self.a_ord = ord;
+        let mut e = Emit::Pattern(Vec::new());
+        let nz = NX + self.lay.m + NU;
+        let blocks = vec![DMatrix::zeros(nz, nz); self.lay.k];
+        self.emit_p(&blocks, &mut e);
+        let Emit::Pattern(pairs) = e else {
+            unreachable!()
+        };
+        let (sym, ord) = SymbolicSparseColMat::try_new_from_indices(self.lay.n, self.lay.n, &pairs)
+            .expect("P pattern");
+        self.p_sym = sym;
+        self.p_ord = ord;
+    }
+
+    fn warm_duals(&mut self, mult: &Multipliers<NX>) {
+        let l = &self.lay;
+        for t in 1..=l.k {
+            if let Some(d) = mult.dynamics.get(t - 1) {
+                for i in 0..NX {
+                    self.y[l.dyn_row(t) + i] = d[i];
+                }
+            }
+            if let Some(z) = mult.keep_out.get(t - 1) {
+                for (j, zj) in z.iter().enumerate().take(l.nk) {
+                    self.y[l.keep_row(t, j)] = *zj;
+                }
+            }
+            if l.has_ctrl {
+                if let Some(c) = mult.control.get(t - 1) {
+                    for (i, ci) in c.iter().enumerate().take(1 + NU) {
+                        self.y[l.ctrl_row(t) + i] = *ci;
+                    }
+                }
+            }
+        }
+        if let (true, Some(g)) = (l.has_goal, &mult.goal) {
+            for (i, gi) in g.iter().enumerate().take(1 + NX) {
+                self.y[l.goal_row() + i] = *gi;
+            }
+        }
+    }
+
+    /// Stage inputs `w` and `v` of the current iterate.
+    fn fill_inputs(&mut self) {
+        let m = sym_len(NX);
+        for t in 1..=self.lay.k {
+            let c = &mut self.stages[t - 1];
+            c.w[..NX].copy_from_slice(self.it.x[t - 1].as_slice());
+            c.w[NX..NX + NU].copy_from_slice(self.it.u[t - 1].as_slice());
+            pack(&self.it.p[t - 1], &mut c.w[NX + NU..NX + NU + m]);
+            c.w[NX + NU + m..].copy_from_slice(self.it.x[t].as_slice());
+            c.v[..NX].copy_from_slice(self.it.x[t].as_slice());
+            pack(&self.it.p[t], &mut c.v[NX..NX + m]);
+            c.v[NX + m..].copy_from_slice(self.it.u[t - 1].as_slice());
+        }
+    }
+
+    /// First derivatives of every stage, then the covariance multipliers
+    /// by the adjoint recursion. Returns a status if anything is not finite.
+    fn eval_first(&mut self) -> Result<(), Status> {
+        self.fill_inputs();
+        let prob = self.prob;
+        for t in 1..=self.lay.k {
+            let c = &mut self.stages[t - 1];
+            jacobian(
+                &StageFn(prob),
+                &c.w,
+                &mut c.sval,
+                &mut c.sjac,
+                &mut self.jws,
+            );
+            jacobian(
+                &ObjFn { p: prob, t },
+                &c.v,
+                &mut c.oval,
+                &mut c.ojac,
+                &mut self.jws,
+            );
+            if c.sjac.iter().any(|v| !v.is_finite()) {
+                return Err(non_finite("Jacobian of the dynamics or covariance step", t));
+            }
+            if c.ojac.iter().any(|v| !v.is_finite()) || c.oval.iter().any(|v| !v.is_finite()) {
+                return Err(non_finite("cost or constraint gradient", t));
+            }
+        }
+        Ok(())
+    }
+
+    /// Multipliers of the equality rows (dynamics and covariance) at the
+    /// current iterate, by the adjoint (costate) recursion: given the
+    /// inequality and cone multipliers, they make the Lagrangian gradient
+    /// vanish in every state and covariance variable.
+    fn multipliers(&mut self, a: &SparseColMat<usize, f64>) {
+        let l = &self.lay;
+        let (k, m) = (l.k, l.m);
+        let ar = a.as_ref();
+        let sym = ar.symbolic();
+        let (cp, ri, vals) = (sym.col_ptr(), sym.row_idx(), ar.val());
+        let mut r = self.q[..l.n_main].to_vec();
+        for j in 0..l.n_main {
+            for kk in cp[j]..cp[j + 1] {
+                if ri[kk] >= l.n_eq {
+                    r[j] += vals[kk] * self.y[ri[kk]];
+                }
+            }
+        }
+        let mut lx_next = vec![0.0; NX];
+        let mut lp_next = vec![0.0; m];
+        for t in (1..=k).rev() {
+            let mut rp = r[l.col_p(t)..l.col_p(t) + m].to_vec();
+            let mut rx = r[l.col_x(t)..l.col_x(t) + NX].to_vec();
+            if t < k {
+                let sj = &self.stages[t].sjac;
+                for i in 0..m {
+                    for rr in 0..m {
+                        rp[i] -= sj[(NX + rr, NX + NU + i)] * lp_next[rr];
+                    }
+                }
+                for i in 0..NX {
+                    for rr in 0..NX {
+                        rx[i] -= sj[(rr, i)] * lx_next[rr];
+                    }
+                    for rr in 0..m {
+                        rx[i] -= sj[(NX + rr, i)] * lp_next[rr];
+                    }
+                }
+            }
+            let lp: Vec<f64> = rp.iter().map(|v| -v).collect();
+            let sj = &self.stages[t - 1].sjac;
+            for i in 0..NX {
+                for rr in 0..m {
+                    rx[i] -= sj[(NX + rr, NX + NU + m + i)] * lp[rr];
+                }
+            }
+            let lx: Vec<f64> = rx.iter().map(|v| -v).collect();
+            let (dr, cr) = (l.dyn_row(t), l.cov_row(t));
+            self.y[dr..dr + NX].copy_from_slice(&lx);
+            self.y[cr..cr + m].copy_from_slice(&lp);
+            lx_next = lx;
+            lp_next = lp;
+        }
+    }
+
+    /// Exact second derivatives of the Lagrangian, one window
+    /// `[x_{t-1}, P_{t-1}, u_{t-1}, x_t, P_t]` per stage.
+    fn eval_hessians(&mut self) -> Result<Vec<DMatrix<f64>>, Status> {
+        let prob = self.prob;
+        let l = self.lay.clone();
+        let nwin = l.nwin();
+        let exact = self.set.hessian == HessianMode::ExactProjected;
+        let mut windows = Vec::with_capacity(l.k);
+        for t in 1..=l.k {
+            let mut hw = DMatrix::zeros(nwin, nwin);
+            let c = &mut self.stages[t - 1];
+            if exact {
+                let mut wts = vec![0.0; NX + l.m];
+                for i in 0..NX {
+                    wts[i] = -self.y[l.dyn_row(t) + i];
+                }
+                for i in 0..l.m {
+                    wts[NX + i] = -self.y[l.cov_row(t) + i];
+                }
+                hessian_weighted(
+                    &StageFn(prob),
+                    &c.w,
+                    &wts,
+                    &mut c.sval,
+                    &mut c.sjac,
+                    &mut c.shess,
+                    &mut self.hws,
+                );
+                if c.shess.iter().any(|v| !v.is_finite()) {
+                    return Err(non_finite("Hessian of the dynamics or covariance step", t));
+                }
+                for a in 0..l.nw() {
+                    for b2 in 0..l.nw() {
+                        hw[(l.wmap(a), l.wmap(b2))] += c.shess[(a, b2)];
+                    }
+                }
+            }
+            let mut wts = vec![0.0; 1 + l.nk + l.ng];
+            wts[0] = 1.0;
+            if exact {
+                for j in 0..l.nk {
+                    wts[1 + j] = self.y[l.keep_row(t, j)];
+                }
+                for i in 0..l.ng {
+                    wts[1 + l.nk + i] = self.y[l.user_row(t, i)];
+                }
+            }
+            hessian_weighted(
+                &ObjFn { p: prob, t },
+                &c.v,
+                &wts,
+                &mut c.oval,
+                &mut c.ojac,
+                &mut c.ohess,
+                &mut self.hws,
+            );
+            if c.ohess.iter().any(|v| !v.is_finite()) {
+                return Err(non_finite("Hessian of the cost or constraints", t));
+            }
+            for a in 0..l.nv() {
+                for b2 in 0..l.nv() {
+                    hw[(l.vmap(a), l.vmap(b2))] += c.ohess[(a, b2)];
+                }
+            }
+            windows.push(hw);
+        }
+        Ok(windows)
+    }
+
+    /// Convexifying terms that leave the subproblem's solution unchanged:
+    /// for every active linearised inequality `g + a^T d <= 0`, the square
+    /// `rho/2 (g + a^T d)^2` (zero, with zero gradient, wherever it stays
+    /// active); for every active ball `|v + dv| <= r` with cone dual `z0`,
+    /// `kappa/2 (|v + dv|^2 - r^2)` with `kappa = 0.9 z0 / r` (zero on the
+    /// sphere, its gradient normal to it, so only the cone's dual moves).
+    /// Adds the curvature to the windows and returns the linear terms.
+    fn augment(&self, windows: &mut [DMatrix<f64>]) -> (Vec<f64>, Vec<Aug>) {
+        let l = &self.lay;
+        let m = l.m;
+        let mut lin = vec![0.0; l.n];
+        let mut augs = Vec::new();
+        let xo = NX + m + NU; // window offset of x_t
+        let uo = NX + m; // window offset of u_{t-1}
+        // Active: a positive multiplier and (nearly) binding at the iterate.
+        let active = |z: f64| z > 1e-10 * self.penalty.max(1.0);
+        const NEAR: f64 = 1e-2;
+        for t in 1..=l.k {
+            let c = &self.stages[t - 1];
+            let hw = &mut windows[t - 1];
+            let rho = 10.0 * (1.0 + hw.amax());
+            for j in 0..l.nk {
+                let g = c.oval[1 + j];
+                if !active(self.y[l.keep_row(t, j)]) || g < -NEAR {
+                    continue;
+                }
+                for a in 0..NX {
+                    for b2 in 0..NX {
+                        hw[(xo + a, xo + b2)] += rho * c.ojac[(1 + j, a)] * c.ojac[(1 + j, b2)];
+                    }
+                    lin[l.col_x(t) + a] += rho * g * c.ojac[(1 + j, a)];
+                }
+                let a: Vec<(usize, f64)> = (0..NX)
+                    .map(|a| (l.col_x(t) + a, c.ojac[(1 + j, a)]))
+                    .collect();
+                augs.push(Aug::Row {
+                    row: l.keep_row(t, j),
+                    rho,
+                    g,
+                    a,
+                });
+            }
+            for i in 0..l.ng {
+                let row = 1 + l.nk + i;
+                let g = c.oval[row];
+                if !active(self.y[l.user_row(t, i)]) || g < -NEAR {
+                    continue;
+                }
+                // v = [x_t, P_t, u_{t-1}]; the user constraint uses x_t and u_{t-1}.
+                let idx: Vec<(usize, usize, usize)> = (0..NX)
+                    .map(|a| (a, xo + a, l.col_x(t) + a))
+                    .chain((0..NU).map(|a| (NX + m + a, uo + a, l.col_u(t) + a)))
+                    .collect();
+                for &(va, wa, ga) in &idx {
+                    for &(vb, wb, _) in &idx {
+                        hw[(wa, wb)] += rho * c.ojac[(row, va)] * c.ojac[(row, vb)];
+                    }
+                    lin[ga] += rho * g * c.ojac[(row, va)];
+                }
+                let a: Vec<(usize, f64)> = idx
+                    .iter()
+                    .map(|&(va, _, ga)| (ga, c.ojac[(row, va)]))
+                    .collect();
+                augs.push(Aug::Row {
+                    row: l.user_row(t, i),
+                    rho,
+                    g,
+                    a,
+                });
+            }
+            for (idx, &(i, upper, bound)) in l.bx.iter().enumerate() {
+                let g = if upper {
+                    self.it.x[t][i] - bound
+                } else {
+                    bound - self.it.x[t][i]
+                };
+                if active(self.y[l.bx_row(t, idx)]) && g >= -NEAR {
+                    let a = if upper { 1.0 } else { -1.0 };
+                    hw[(xo + i, xo + i)] += rho;
+                    lin[l.col_x(t) + i] += rho * g * a;
+                    augs.push(Aug::Row {
+                        row: l.bx_row(t, idx),
+                        rho,
+                        g,
+                        a: vec![(l.col_x(t) + i, a)],
+                    });
+                }
+            }
+            for (idx, &(i, upper, bound)) in l.bu.iter().enumerate() {
+                let g = if upper {
+                    self.it.u[t - 1][i] - bound
+                } else {
+                    bound - self.it.u[t - 1][i]
+                };
+                if active(self.y[l.bu_row(t, idx)]) && g >= -NEAR {
+                    let a = if upper { 1.0 } else { -1.0 };
+                    hw[(uo + i, uo + i)] += rho;
+                    lin[l.col_u(t) + i] += rho * g * a;
+                    augs.push(Aug::Row {
+                        row: l.bu_row(t, idx),
+                        rho,
+                        g,
+                        a: vec![(l.col_u(t) + i, a)],
+                    });
+                }
+            }
+            if let (true, Some(r)) = (l.has_ctrl, self.prob.control_radius) {
+                let z0 = self.y[l.ctrl_row(t)];
+                if active(z0) && self.it.u[t - 1].norm() >= r * (1.0 - NEAR) {
+                    let kappa = 0.9 * z0 / r;
+                    for i in 0..NU {
+                        hw[(uo + i, uo + i)] += kappa;
+                        lin[l.col_u(t) + i] += kappa * self.it.u[t - 1][i];
+                    }
+                    let v = (0..NU)
+                        .map(|i| (l.col_u(t) + i, self.it.u[t - 1][i]))
+                        .collect();
+                    augs.push(Aug::Ball {
+                        row: l.ctrl_row(t),
+                        kappa,
+                        radius: r,
+                        v,
+                    });
+                }
+            }
+        }
+        if let Some(g) = &self.prob.goal {
+            let z0 = self.y[l.goal_row()];
+            if active(z0) && (self.it.x[l.k] - g.center).norm() >= g.radius * (1.0 - NEAR) {
+                let kappa = 0.9 * z0 / g.radius;
+                let hw = &mut windows[l.k - 1];
+                for i in 0..NX {
+                    hw[(xo + i, xo + i)] += kappa;
+                    lin[l.col_x(l.k) + i] += kappa * (self.it.x[l.k][i] - g.center[i]);
+                }
+                let v = (0..NX)
+                    .map(|i| (l.col_x(l.k) + i, self.it.x[l.k][i] - g.center[i]))
+                    .collect();
+                augs.push(Aug::Ball {
+                    row: l.goal_row(),
+                    kappa,
+                    radius: g.radius,
+                    v,
+                });
+            }
+        }
+        (lin, augs)
+    }
+
+    /// The subproblem's duals belong to the augmented objective; shift
+    /// them back to the multipliers of the true one (see [`Sqp::augment`]).
+    fn unaugment_duals(z: &mut [f64], d: &[f64], augs: &[Aug]) {
+        for a in augs {
+            match a {
+                Aug::Row { row, rho, g, a } => {
+                    let lin: f64 = g + a.iter().map(|&(c, v)| v * d[c]).sum::<f64>();
+                    z[*row] = (z[*row] + rho * lin).max(0.0);
+                }
+                Aug::Ball {
+                    row,
+                    kappa,
+                    radius,
+                    v,
+                } => {
+                    z[*row] += kappa * radius;
+                    for (i, &(c, vi)) in v.iter().enumerate() {
+                        z[row + 1 + i] -= kappa * (vi + d[c]);
+                    }
+                }
+            }
+        }
+    }
+
+    /// Structure-preserving convexification (a backward Riccati sweep in the
+    /// augmented state `s = (x, P)`): returns, per stage, a positive
+    /// semidefinite Hessian block over `(x_{t-1}, P_{t-1}, u_{t-1})` and a
+    /// linear correction, such that on the linearised dynamics the QP
+    /// objective equals the exact one plus `mu/2 |du|^2`. Fails when, with
+    /// this `mu`, a stage's reduced Hessian in the controls is not safely
+    /// positive definite (the caller raises `mu`).
+    fn convexify(
+        &self,
+        windows: &[DMatrix<f64>],
+        mu: f64,
+        qcorr: &mut [f64],
+        gains: &mut [DMatrix<f64>],
+    ) -> Option<Vec<DMatrix<f64>>> {
+        let l = &self.lay;
+        let m = l.m;
+        let ns = NX + m;
+        let nz = ns + NU;
+        let nwin = l.nwin();
+        let mut v = DMatrix::<f64>::zeros(ns, ns);
+        let mut blocks = vec![DMatrix::zeros(nz, nz); l.k];
+        qcorr.fill(0.0);
+        for t in (1..=l.k).rev() {
+            let sj = &self.stages[t - 1].sjac;
+            // Linearised augmented dynamics s_t = F z + cbar, z = (x_{t-1}, P_{t-1}, u_{t-1}).
+            let mut f = DMatrix::<f64>::zeros(ns, nz);
+            for i in 0..NX {
+                for j in 0..NX {
+                    f[(i, j)] = sj[(i, j)];
+                }
+                for j in 0..NU {
+                    f[(i, ns + j)] = sj[(i, NX + j)];
+                }
+            }
+            let bx: Vec<f64> = (0..NX).map(|i| self.b[l.dyn_row(t) + i]).collect();
+            let mut cbar = DVec::zeros(ns);
+            for i in 0..NX {
+                cbar[i] = bx[i];
+            }
+            for r in 0..m {
+                let row = NX + r;
+                let jxn = |i: usize| sj[(row, NX + NU + m + i)];
+                for j in 0..NX {
+                    let mut acc = sj[(row, j)];
+                    for i in 0..NX {
+                        acc += jxn(i) * sj[(i, j)];
+                    }
+                    f[(row, j)] = acc;
+                }
+                for j in 0..m {
+                    f[(row, NX + j)] = sj[(row, NX + NU + j)];
+                }
+                for j in 0..NU {
+                    let mut acc = sj[(row, NX + j)];
+                    for i in 0..NX {
+                        acc += jxn(i) * sj[(i, NX + j)];
+                    }
+                    f[(row, ns + j)] = acc;
+                }
+                let mut acc = self.b[l.cov_row(t) + r];
+                for i in 0..NX {
+                    acc += jxn(i) * bx[i];
+                }
+                cbar[row] = acc;
+            }
+            // Window = T z + e with T = [I; F], e = [0; cbar].
+            let w = &windows[t - 1];
+            let mut tm = DMatrix::<f64>::zeros(nwin, nz);
+            for i in 0..nz {
+                tm[(i, i)] = 1.0;
+            }
+            tm.view_mut((nz, 0), (ns, nz)).copy_from(&f);
+            let wt = w * &tm;
+            let mut q = tm.transpose() * &wt + f.transpose() * &v * &f;
+            let wcol = w.view((0, nz), (nwin, ns)) * &cbar;
+            let mut lin = tm.transpose() * wcol + f.transpose() * (&v * &cbar);
+            // The reduced Hessian in the controls must be safely positive definite.
+            for i in 0..NU {
+                q[(ns + i, ns + i)] += mu;
+            }
+            let quu = q.view((ns, ns), (NU, NU)).into_owned();
+            let quu = (&quu + quu.transpose()) * 0.5;
+            let min_eig = quu.clone().symmetric_eigenvalues().min();
+            if !(min_eig > 1e-8 * quu.amax().max(1e-8)) {
+                if std::env::var("TLQG_DEBUG").is_ok() {
+                    eprintln!(
+                        "convexify: mu {mu:.1e} fails at stage {t}: min eig of Quu {min_eig:.3e}"
+                    );
+                }
+                return None;
+            }
+            let qus = q.view((ns, 0), (NU, ns)).into_owned();
+            let chol = quu.clone().cholesky()?;
+            let kgain = chol.solve(&qus);
+            gains[t - 1].copy_from(&kgain);
+            let qss = q.view((0, 0), (ns, ns)).into_owned();
+            let vprev = &qss - qus.transpose() * &kgain;
+            let mut blk = DMatrix::<f64>::zeros(nz, nz);
+            let top = qus.transpose() * &kgain;
+            blk.view_mut((0, 0), (ns, ns))
+                .copy_from(&((&top + top.transpose()) * 0.5));
+            blk.view_mut((0, ns), (ns, NU)).copy_from(&qus.transpose());
+            blk.view_mut((ns, 0), (NU, ns)).copy_from(&qus);
+            blk.view_mut((ns, ns), (NU, NU)).copy_from(&quu);
+            blocks[t - 1] = blk;
+            // Linear correction on this stage's variables.
+            if t == 1 {
+                for i in 0..NU {
+                    qcorr[l.col_u(1) + i] += lin[ns + i];
+                }
+            } else {
+                for a in 0..nz {
+                    qcorr[l.col_x(t - 1) + a] += lin[a];
+                }
+            }
+            lin.fill(0.0);
+            v = (&vprev + vprev.transpose()) * 0.5;
+            if !v.iter().all(|x| x.is_finite()) {
+                return None;
+            }
+        }
+        Some(blocks)
+    }
+
+    /// Emits the constraint matrix in its fixed order.
+    fn emit_a(&self, e: &mut Emit<'_>) {
+        let l = &self.lay;
+        let m = l.m;
+        for t in 1..=l.k {
+            let sj = &self.stages[t - 1].sjac;
+            for i in 0..NX {
+                let r = l.dyn_row(t) + i;
+                if t >= 2 {
+                    for j in 0..NX {
+                        e.push(r, l.col_x(t - 1) + j, -sj[(i, j)]);
+                    }
+                }
+                for j in 0..NU {
+                    e.push(r, l.col_u(t) + j, -sj[(i, NX + j)]);
+                }
+                e.push(r, l.col_x(t) + i, 1.0);
+            }
+            for i in 0..m {
+                let r = l.cov_row(t) + i;
+                let ri = NX + i;
+                if t >= 2 {
+                    for j in 0..NX {
+                        e.push(r, l.col_x(t - 1) + j, -sj[(ri, j)]);
+                    }
+                    for j in 0..m {
+                        e.push(r, l.col_p(t - 1) + j, -sj[(ri, NX + NU + j)]);
+                    }
+                }
+                for j in 0..NU {
+                    e.push(r, l.col_u(t) + j, -sj[(ri, NX + j)]);
+                }
+                for j in 0..NX {
+                    e.push(r, l.col_x(t) + j, -sj[(ri, NX + NU + m + j)]);
+                }
+                e.push(r, l.col_p(t) + i, 1.0);
+            }
+        }
+        for t in 1..=l.k {
+            let oj = &self.stages[t - 1].ojac;
+            for j in 0..l.nk {
+                let r = l.keep_row(t, j);
+                for jj in 0..NX {
+                    e.push(r, l.col_x(t) + jj, oj[(1 + j, jj)]);
+                }
+                e.push(r, l.keep_slack(t, j), -1.0);
+            }
+            for i in 0..l.ng {
+                let r = l.user_row(t, i);
+                for jj in 0..NX {
+                    e.push(r, l.col_x(t) + jj, oj[(1 + l.nk + i, jj)]);
+                }
+                for jj in 0..NU {
+                    e.push(r, l.col_u(t) + jj, oj[(1 + l.nk + i, NX + m + jj)]);
+                }
+                e.push(r, l.user_slack(t, i), -1.0);
+            }
+        }
+        for col in l.n_main..l.n {
+            e.push(l.slack_row(col), col, -1.0);
+        }
+        for t in 1..=l.k {
+            for (idx, &(i, upper, _)) in l.bx.iter().enumerate() {
+                e.push(
+                    l.bx_row(t, idx),
+                    l.col_x(t) + i,
+                    if upper { 1.0 } else { -1.0 },
+                );
+            }
+            for (idx, &(i, upper, _)) in l.bu.iter().enumerate() {
+                e.push(
+                    l.bu_row(t, idx),
+                    l.col_u(t) + i,
+                    if upper { 1.0 } else { -1.0 },
+                );
+            }
+        }
+        for t in 1..=l.k {
+            for i in 0..NU {
+                e.push(l.tr_row(t, i), l.col_u(t) + i, 1.0);
+                e.push(l.tr_row(t, i) + 1, l.col_u(t) + i, -1.0);
+            }
+        }
+        if l.has_goal {
+            e.push(l.goal_row(), l.goal_slack(), -1.0);
+            for i in 0..NX {
+                e.push(l.goal_row() + 1 + i, l.col_x(l.k) + i, -1.0);
+            }
+        }
+        if l.has_ctrl {
+            for t in 1..=l.k {
+                for i in 0..NU {
+                    e.push(l.ctrl_row(t) + 1 + i, l.col_u(t) + i, -1.0);
+                }
+            }
+        }
+    }
+
+    /// Emits the upper triangle of the Hessian in its fixed order: one
+    /// block per stage over `(x_{t-1}, P_{t-1}, u_{t-1})` (contiguous
+    /// columns; stage 1 only `u_0`), plus the diagonal regularisation.
+    fn emit_p(&self, blocks: &[DMatrix<f64>], e: &mut Emit<'_>) {
+        let l = &self.lay;
+        let ns = NX + l.m;
+        let nz = ns + NU;
+        for t in 1..=l.k {
+            let blk = &blocks[t - 1];
+            let (first, base) = if t == 1 {
+                (ns, l.col_u(1))
+            } else {
+                (0, l.col_x(t - 1))
+            };
+            for a in first..nz {
+                for b2 in a..nz {
+                    e.push(base + a - first, base + b2 - first, blk[(a, b2)]);
+                }
+            }
+        }
+        for c in 0..l.n {
+            e.push(c, c, self.reg);
+        }
+    }
+
+    /// Right-hand side `b` and linear term `q` at the current iterate.
+    fn fill_vectors(&mut self) {
+        let l = &self.lay;
+        let m = l.m;
+        let it = &self.it;
+        let mut pk = vec![0.0; m];
+        self.q.fill(0.0);
+        let mut gaps = 0.0;
+        for t in 1..=l.k {
+            let c = &self.stages[t - 1];
+            for i in 0..NX {
+                self.b[l.dyn_row(t) + i] = -(it.x[t][i] - c.sval[i]);
+                gaps += (it.x[t][i] - c.sval[i]).abs();
+            }
+            pack(&it.p[t], &mut pk);
+            for i in 0..m {
+                self.b[l.cov_row(t) + i] = -(pk[i] - c.sval[NX + i]);
+            }
+            for j in 0..l.nk {
+                self.b[l.keep_row(t, j)] = -c.oval[1 + j];
+            }
+            for i in 0..l.ng {
+                self.b[l.user_row(t, i)] = -c.oval[1 + l.nk + i];
+            }
+            for (idx, &(i, upper, bound)) in l.bx.iter().enumerate() {
+                self.b[l.bx_row(t, idx)] = if upper {
+                    bound - it.x[t][i]
+                } else {
+                    it.x[t][i] - bound
+                };
+            }
+            for (idx, &(i, upper, bound)) in l.bu.iter().enumerate() {
+                self.b[l.bu_row(t, idx)] = if upper {
+                    bound - it.u[t - 1][i]
+                } else {
+                    it.u[t - 1][i] - bound
+                };
+            }
+            for i in 0..NU {
+                let delta = self.radius * self.control_scale[i];
+                self.b[l.tr_row(t, i)] = delta;
+                self.b[l.tr_row(t, i) + 1] = delta;
+            }
+            if l.has_ctrl {
+                let r = l.ctrl_row(t);
+                self.b[r] = self.prob.control_radius.unwrap_or(0.0);
+                for i in 0..NU {
+                    self.b[r + 1 + i] = it.u[t - 1][i];
+                }
+            }
+            // Gradient of the objective.
+            for i in 0..NX {
+                self.q[l.col_x(t) + i] += c.ojac[(0, i)];
+            }
+            for i in 0..m {
+                self.q[l.col_p(t) + i] += c.ojac[(0, NX + i)];
+            }
+            for i in 0..NU {
+                self.q[l.col_u(t) + i] += c.ojac[(0, NX + m + i)];
+            }
+        }
+        for col in l.n_main..l.n {
+            self.b[l.slack_row(col)] = 0.0;
+            self.q[col] = self.penalty;
+        }
+        self.gaps = gaps;
+        if let Some(g) = &self.prob.goal {
+            let r = l.goal_row();
+            self.b[r] = g.radius;
+            for i in 0..NX {
+                self.b[r + 1 + i] = it.x[l.k][i] - g.center[i];
+            }
+        }
+    }
+
+    fn assemble_a(&mut self) -> SparseColMat<usize, f64> {
+        let mut vals = std::mem::take(&mut self.a_vals);
+        vals.clear();
+        self.emit_a(&mut Emit::Values(&mut vals));
+        let a = SparseColMat::new_from_argsort(self.a_sym.clone(), &self.a_ord, &vals)
+            .expect("A values");
+        self.a_vals = vals;
+        a
+    }
+
+    fn assemble_p(&mut self, windows: &[DMatrix<f64>]) -> SparseColMat<usize, f64> {
+        let mut vals = std::mem::take(&mut self.p_vals);
+        vals.clear();
+        self.emit_p(windows, &mut Emit::Values(&mut vals));
+        let p = SparseColMat::new_from_argsort(self.p_sym.clone(), &self.p_ord, &vals)
+            .expect("P values");
+        self.p_vals = vals;
+        p
+    }
+
+    /// Dual infeasibility `|grad J + A^T y|_inf` over the primal variables,
+    /// and the complementarity of the inequalities and cones.
+    fn kkt(&self, a: &SparseColMat<usize, f64>) -> (f64, f64) {
+        let l = &self.lay;
+        let ar = a.as_ref();
+        let sym = ar.symbolic();
+        let (cp, ri, vals) = (sym.col_ptr(), sym.row_idx(), ar.val());
+        let mut dual = 0.0f64;
+        for j in 0..l.n_main {
+            let mut g = self.q[j];
+            for k in cp[j]..cp[j + 1] {
+                g += vals[k] * self.y[ri[k]];
+            }
+            dual = dual.max(g.abs());
+        }
+        let mut compl = 0.0f64;
+        // Non-negative rows (except the slack bounds): s = b at d = 0.
+        for t in 1..=l.k {
+            for j in 0..l.nk {
+                let r = l.keep_row(t, j);
+                compl = compl.max((self.y[r] * self.b[r]).abs());
+            }
+            for i in 0..l.ng {
+                let r = l.user_row(t, i);
+                compl = compl.max((self.y[r] * self.b[r]).abs());
+            }
+            for idx in 0..l.bx.len() {
+                let r = l.bx_row(t, idx);
+                compl = compl.max((self.y[r] * self.b[r]).abs());
+            }
+            for idx in 0..l.bu.len() {
+                let r = l.bu_row(t, idx);
+                compl = compl.max((self.y[r] * self.b[r]).abs());
+            }
+            if l.has_ctrl {
+                let r = l.ctrl_row(t);
+                let s: f64 = (0..=NU).map(|i| self.y[r + i] * self.b[r + i]).sum();
+                compl = compl.max(s.abs());
+            }
+        }
+        if l.has_goal {
+            let r = l.goal_row();
+            let s: f64 = (0..=NX).map(|i| self.y[r + i] * self.b[r + i]).sum();
+            compl = compl.max(s.abs());
+        }
+        (dual, compl)
+    }
+
+    fn run(&mut self, observer: &mut dyn Observer, backend: &mut dyn ConicBackend) -> Plan<NX, NU> {
+        let set = self.set;
+        let (tol_dual, tol_compl, max_iter) = (set.tol_dual, set.tol_compl, set.max_iter);
+        observer.init(self.lay.n, self.lay.rows);
+        let status;
+        let mut iters = 0;
+        let mut stall = 0usize;
+        let mut last_primal = f64::INFINITY;
+        let t0 = Instant::now();
+        if let Err(s) = self.eval_first() {
+            return self.finish(s, 0, observer);
+        }
+        self.timings.evaluation += t0.elapsed().as_secs_f64();
+        loop {
+            let te = Instant::now();
+            self.fill_vectors();
+            let a = self.assemble_a();
+            self.multipliers(&a);
+            let (dual_inf, compl) = self.kkt(&a);
+            let mut rec = IterationRecord {
+                iter: iters,
+                objective: self.meas.objective,
+                primal_inf: self.meas.primal_inf,
+                dual_inf,
+                compl,
+                penalty: self.penalty,
+                step: 0.0,
+                step_norm: 0.0,
+                regularization: self.reg,
+                qp_iterations: 0,
+                time_s: self.start.elapsed().as_secs_f64(),
+            };
+            if self.meas.primal_inf <= set.tol_primal && dual_inf <= tol_dual && compl <= tol_compl
+            {
+                status = Status::Converged;
+                self.push_record(rec, observer);
+                break;
+            }
+            if iters >= max_iter {
+                status = Status::IterationLimit;
+                self.push_record(rec, observer);
+                break;
+            }
+            if self.start.elapsed() >= set.max_time {
+                status = Status::TimeLimit;
+                self.push_record(rec, observer);
+                break;
+            }
+            let mut windows = match self.eval_hessians() {
+                Ok(w) => w,
+                Err(s) => {
+                    status = s;
+                    self.push_record(rec, observer);
+                    break;
+                }
+            };
+            let (aug, augs) = self.augment(&mut windows);
+            let mut qcorr = vec![0.0; self.lay.n];
+            let blocks = loop {
+                let mut gains = std::mem::take(&mut self.gains);
+                let r = self.convexify(&windows, self.mu, &mut qcorr, &mut gains);
+                self.gains = gains;
+                if let Some(b) = r {
+                    break Some(b);
+                }
+                if self.mu >= 1e10 {
+                    break None;
+                }
+                self.mu = (self.mu * 10.0).max(1e-6);
+            };
+            let Some(blocks) = blocks else {
+                status = non_finite(
+                    "reduced Hessian (not positive definite for any regularisation)",
+                    0,
+                );
+                self.push_record(rec, observer);
+                break;
+            };
+            rec.regularization = self.mu;
+            let p = self.assemble_p(&blocks);
+            let qqp: Vec<f64> = (0..self.lay.n)
+                .map(|i| self.q[i] + qcorr[i] + aug[i])
+                .collect();
+            self.timings.evaluation += te.elapsed().as_secs_f64();
+
+            let tq = Instant::now();
+            let qp = ConicQp {
+                p: p.as_ref(),
+                q: &qqp,
+                a: a.as_ref(),
+                b: &self.b,
+                cones: &self.lay.cones,
+            };
+            let sol = backend.solve(&qp);
+            self.timings.subproblem += tq.elapsed().as_secs_f64();
+            rec.qp_iterations = sol.iterations;
+            match &sol.status {
+                QpStatus::Solved | QpStatus::AlmostSolved => {}
+                QpStatus::Infeasible => {
+                    status = Status::SubproblemFailed(
+                        "the conic subproblem is infeasible or unbounded".into(),
+                    );
+                    self.push_record(rec, observer);
+                    break;
+                }
+                QpStatus::Failed(why) => {
+                    if self.reg < 1e2 {
+                        self.reg = (self.reg * 100.0).max(1e-6);
+                        self.push_record(rec, observer);
+                        iters += 1;
+                        continue;
+                    }
+                    status = Status::SubproblemFailed(why.clone());
+                    self.push_record(rec, observer);
+                    break;
+                }
+            }
+            let mut sol = sol;
+            Self::unaugment_duals(&mut sol.z, &sol.x, &augs);
+            let d = &sol.x[..self.lay.n_main];
+            let slack: f64 = sol.x[self.lay.n_main..].iter().map(|s| s.max(0.0)).sum();
+            rec.step_norm = d.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+
+            // Penalty: above the largest multiplier of the hard rows (exactness
+            // of the l1 merit; the equality multipliers are the adjoint ones of
+            // this iterate). The elastic rows' multipliers are bounded by the
+            // penalty itself and do not count.
+            let ymax = self.hard_multiplier_max(&sol.z);
+            if self.penalty < 1.1 * ymax {
+                self.penalty = (2.0 * ymax).min(1e10);
+            }
+            // Predicted (first-order) decrease of the merit function.
+            let qd: f64 = d.iter().zip(&self.q).map(|(a, b)| a * b).sum();
+            let mut pred = -qd + self.penalty * (self.meas.viol - slack);
+            let gain = self.meas.viol - slack;
+            if pred <= 0.0 && gain > 1e-12 {
+                // Raise the penalty until the step is a descent direction.
+                self.penalty = ((qd + 1e-12) / (0.5 * gain))
+                    .max(2.0 * self.penalty)
+                    .min(1e10);
+                pred = -qd + self.penalty * gain;
+            }
+
+            let tl = Instant::now();
+            let merit0 = self.meas.objective + self.penalty * self.meas.viol;
+            let mut alpha = 1.0;
+            let mut accepted = None;
+            while alpha >= set.min_step {
+                let trial = self.trial(d, alpha);
+                if let Some((it, ms)) = trial {
+                    let merit = ms.objective + self.penalty * ms.viol;
+                    let tol = 1e-12 * merit0.abs().max(1.0);
+                    if merit
+                        <= merit0 - set.armijo * alpha * pred.max(0.0)
+                            + if pred <= 0.0 { tol } else { 0.0 }
+                    {
+                        accepted = Some((it, ms));
+                        break;
+                    }
+                    if std::env::var("TLQG_TRACE").is_ok() {
+                        eprintln!(
+                            "reject alpha {alpha:.3e}: dJ {:.3e} viol {:.3e} -> {:.3e} (pen {:.1e}) pred {pred:.3e}",
+                            ms.objective - self.meas.objective,
+                            self.meas.viol,
+                            ms.viol,
+                            self.penalty
+                        );
+                    }
+                }
+                alpha *= 0.5;
+            }
+            self.timings.line_search += tl.elapsed().as_secs_f64();
+            match accepted {
+                Some((it, ms)) => {
+                    if std::env::var("TLQG_TRACE").is_ok() {
+                        let pts: Vec<String> =
+                            it.x.iter()
+                                .step_by(4)
+                                .map(|x| format!("({:.2},{:.2})", x[0], x[1]))
+                                .collect();
+                        eprintln!("traj: {}", pts.join(" "));
+                    }
+                    rec.step = alpha;
+                    self.it = it;
+                    self.meas = ms;
+                    self.y.copy_from_slice(&sol.z);
+                    self.reg = (self.reg * 0.1).max(set.regularization);
+                    self.mu = if self.mu <= 1e-6 { 0.0 } else { self.mu * 0.1 };
+                    // Trust region: grow after a full step that used it, shrink to a cut step.
+                    let used = (0..self.lay.k)
+                        .flat_map(|t| (0..NU).map(move |i| (t, i)))
+                        .map(|(t, i)| d[self.lay.col_u(t + 1) + i].abs() / self.control_scale[i])
+                        .fold(0.0f64, f64::max);
+                    if alpha >= 1.0 {
+                        if used >= 0.9 * self.radius {
+                            self.radius = (2.0 * self.radius).min(1e6);
+                        }
+                    } else {
+                        self.radius = (alpha * used).max(1e-8);
+                    }
+                }
+                None => {
+                    // No acceptable step: damp harder; while constraints are
+                    // violated and the subproblem needs slacks, also weigh
+                    // feasibility more.
+                    if self.meas.primal_inf > set.tol_primal && slack > 1e-9 && self.penalty < 1e9 {
+                        self.penalty = (self.penalty * 10.0).min(1e10);
+                    }
+                    if self.radius > 1e-10 {
+                        self.radius *= 0.1;
+                        self.push_record(rec, observer);
+                        iters += 1;
+                        continue;
+                    }
+                    status = if self.meas.primal_inf > set.tol_primal {
+                        Status::LocallyInfeasible(violations(self.prob, &self.lay, &self.it))
+                    } else {
+                        Status::LineSearchFailed
+                    };
+                    self.push_record(rec, observer);
+                    break;
+                }
+            }
+            self.push_record(rec, observer);
+            iters += 1;
+            // Infeasibility: the violation no longer falls while the subproblem needs slacks.
+            if self.meas.primal_inf > set.tol_primal && slack > 1e-9 {
+                if self.meas.primal_inf > 0.999 * last_primal {
+                    stall += 1;
+                } else {
+                    stall = 0;
+                }
+                if stall >= 5 {
+                    if self.penalty >= 1e9 {
+                        status =
+                            Status::LocallyInfeasible(violations(self.prob, &self.lay, &self.it));
+                        let te = Instant::now();
+                        let _ = self.eval_first();
+                        self.timings.evaluation += te.elapsed().as_secs_f64();
+                        break;
+                    }
+                    self.penalty = (self.penalty * 10.0).min(1e10);
+                    stall = 0;
+                }
+            } else {
+                stall = 0;
+            }
+            last_primal = self.meas.primal_inf;
+            let te = Instant::now();
+            if let Err(s) = self.eval_first() {
+                status = s;
+                break;
+            }
+            self.timings.evaluation += te.elapsed().as_secs_f64();
+        }
+        self.finish(status, iters, observer)
+    }
+
+    fn hard_multiplier_max(&self, z: &[f64]) -> f64 {
+        let l = &self.lay;
+        // The QP's own equality duals belong to the convexified objective;
+        // the adjoint ones of the current iterate are the true ones. They
+        // matter only while the dynamics have gaps: the trial rollout closes
+        // them, and without gaps the merit never sees the dynamics.
+        let mut mx = if self.gaps > 0.0 {
+            self.y[..l.n_eq].iter().fold(0.0f64, |a, v| a.max(v.abs()))
+        } else {
+            0.0
+        };
+        for t in 1..=l.k {
+            for idx in 0..l.bx.len() {
+                mx = mx.max(z[l.bx_row(t, idx)].abs());
+            }
+            for idx in 0..l.bu.len() {
+                mx = mx.max(z[l.bu_row(t, idx)].abs());
+            }
+            if l.has_ctrl {
+                mx = mx.max(z[l.ctrl_row(t)].abs());
+            }
+        }
+        mx
+    }
+
+    fn push_record(&mut self, rec: IterationRecord, observer: &mut dyn Observer) {
+        observer.iter(&rec);
+        self.history.push(rec);
+    }
+
+    /// The iterate `x + alpha dx`, `u + alpha du` with covariances rolled
+    /// out, or `None` if the model is not finite there.
+    /// The trial iterate for step length `alpha`: a nonlinear rollout with
+    /// the sweep's feedback, `u' = u + alpha du - K (s' - s - alpha ds)`,
+    /// `x'_t = f(x'_{t-1}, u'_{t-1}) - (1 - alpha) gap_t`, covariances by
+    /// the recursion. It closes the dynamics gaps exactly (no Maratos
+    /// effect from the dynamics) and agrees with the linear step to first
+    /// order. `None` if the model is not finite there.
+    fn trial(&self, d: &[f64], alpha: f64) -> Option<(Iterate<NX, NU>, Measures)> {
+        let l = &self.lay;
+        let m = l.m;
+        let model = &self.prob.model;
+        let cur = &self.it;
+        let mut it = cur.clone();
+        let mut ds = vec![0.0; NX + m];
+        let mut pk = vec![0.0; m];
+        let mut pk0 = vec![0.0; m];
+        for t in 1..=l.k {
+            // Deviation of the rolled-out augmented state from the linear prediction.
+            if t >= 2 {
+                pack(&it.p[t - 1], &mut pk);
+                pack(&cur.p[t - 1], &mut pk0);
+                for i in 0..NX {
+                    ds[i] = it.x[t - 1][i] - cur.x[t - 1][i] - alpha * d[l.col_x(t - 1) + i];
+                }
+                for i in 0..m {
+                    ds[NX + i] = pk[i] - pk0[i] - alpha * d[l.col_p(t - 1) + i];
+                }
+            }
+            let kg = &self.gains[t - 1];
+            let mut u = cur.u[t - 1];
+            for i in 0..NU {
+                let fb: f64 = if t >= 2 {
+                    (0..NX + m).map(|j| kg[(i, j)] * ds[j]).sum()
+                } else {
+                    0.0
+                };
+                u[i] += alpha * d[l.col_u(t) + i] - fb;
+            }
+            if let Some(r) = self.prob.control_radius {
+                let n = u.norm();
+                if n > r {
+                    u *= r / n;
+                }
+            }
+            if let Some(b) = &self.prob.control_bounds {
+                for i in 0..NU {
+                    u[i] = u[i].clamp(b.lower[i], b.upper[i]);
+                }
+            }
+            let gap = model.dynamics().step(&cur.x[t - 1], &cur.u[t - 1]) - cur.x[t];
+            let x = model.dynamics().step(&it.x[t - 1], &u) - gap * (1.0 - alpha);
+            if !x.iter().all(|v| v.is_finite()) {
+                return None;
+            }
+            let prior = model.predict(&it.x[t - 1], &u, &it.p[t - 1]);
+            let (post, (min_s, _)) = model.update(&prior, &x);
+            if !(min_s > 0.0)
+                || !post.iter().all(|v| v.is_finite())
+                || !prior.iter().all(|v| v.is_finite())
+            {
+                return None;
+            }
+            it.u[t - 1] = u;
+            it.x[t] = x;
+            it.prior[t] = prior;
+            it.p[t] = post;
+        }
+        let ms = measure(self.prob, l, &it);
+        (ms.objective.is_finite() && ms.viol.is_finite()).then_some((it, ms))
+    }
+
+    fn finish(
+        &mut self,
+        status: Status,
+        iterations: usize,
+        observer: &mut dyn Observer,
+    ) -> Plan<NX, NU> {
+        self.fill_vectors();
+        let a = self.assemble_a();
+        self.multipliers(&a);
+        let (dual_inf, compl) = self.kkt(&a);
+        let l = &self.lay;
+        let prob = self.prob;
+        let m = l.m;
+        let mut res = residuals(prob, l, &self.it);
+        res.dual_inf = dual_inf;
+        res.compl = compl;
+        let mut mult = Multipliers::default();
+        for t in 1..=l.k {
+            mult.dynamics
+                .push(SVector::from_fn(|i, _| self.y[l.dyn_row(t) + i]));
+            mult.covariance
+                .push(self.y[l.cov_row(t)..l.cov_row(t) + m].to_vec());
+            mult.keep_out
+                .push((0..l.nk).map(|j| self.y[l.keep_row(t, j)]).collect());
+            if l.has_ctrl {
+                mult.control
+                    .push(self.y[l.ctrl_row(t)..l.ctrl_row(t) + 1 + NU].to_vec());
+            }
+        }
+        if l.has_goal {
+            mult.goal = Some(self.y[l.goal_row()..l.goal_row() + 1 + NX].to_vec());
+        }
+        self.timings.total = self.start.elapsed().as_secs_f64();
+        observer.finish(&status.to_string(), iterations, self.timings.total);
+        Plan {
+            status,
+            objective: self.meas.objective,
+            iterations,
+            states: self.it.x.clone(),
+            controls: self.it.u.clone(),
+            covariances: self.it.p.clone(),
+            priors: self.it.prior.clone(),
+            multipliers: mult,
+            residuals: res,
+            history: std::mem::take(&mut self.history),
+            timings: self.timings.clone(),
+        }
+    }
+}
+
+/// The natural size of each control component (see `Sqp::control_scale`).
+fn control_scale<M, S, C, G, const NX: usize, const NU: usize>(
+    prob: &Problem<M, S, C, G, NX, NU>,
+) -> [f64; NU] {
+    let mut s = [1.0; NU];
+    for i in 0..NU {
+        if let Some(r) = prob.control_radius {
+            s[i] = r / (NU as f64).sqrt();
+        } else if let Some(b) = &prob.control_bounds {
+            let w = b.upper[i] - b.lower[i];
+            if w.is_finite() {
+                s[i] = 0.5 * w;
+            }
+        }
+    }
+    s
+}
+
+/// Recomputes every covariance from the states and controls.
+fn rollout_cov<M, S, C, G, const NX: usize, const NU: usize>(
+    prob: &Problem<M, S, C, G, NX, NU>,
+    it: &mut Iterate<NX, NU>,
+) -> Result<(), (usize, String)>
+where
+    M: Dynamics<NX, NU>,
+    S: Observation<NX>,
+{
+    let model = &prob.model;
+    for t in 1..it.x.len() {
+        let prior = model.predict(&it.x[t - 1], &it.u[t - 1], &it.p[t - 1]);
+        let (post, (min_s, comp)) = model.update(&prior, &it.x[t]);
+        if !prior.iter().all(|v| v.is_finite()) {
+            return Err((t, "prior covariance".into()));
+        }
+        if min_s.is_nan() || min_s <= 0.0 {
+            return Err((t, format!("innovation variance of measurement {comp}")));
+        }
+        if !post.iter().all(|v| v.is_finite()) {
+            return Err((t, "posterior covariance".into()));
+        }
+        it.prior[t] = prior;
+        it.p[t] = post;
+    }
+    Ok(())
+}
+
+/// Objective and violations of an iterate (covariances already rolled out).
+fn measure<M, S, C, G, const NX: usize, const NU: usize>(
+    prob: &Problem<M, S, C, G, NX, NU>,
+    lay: &Layout,
+    it: &Iterate<NX, NU>,
+) -> Measures
+where
+    M: Dynamics<NX, NU>,
+    S: Observation<NX>,
+    C: Cost<NX, NU>,
+    G: StageConstraints<NX, NU>,
+{
+    let mut j = 0.0;
+    let mut viol = 0.0;
+    let mut worst = 0.0f64;
+    let k = lay.k;
+    for t in 1..=k {
+        j += prob.cost.stage(t, &it.x[t], &it.p[t], &it.u[t - 1]);
+        let f = prob.model.dynamics().step(&it.x[t - 1], &it.u[t - 1]);
+        for i in 0..NX {
+            let r = (it.x[t][i] - f[i]).abs();
+            viol += r;
+            worst = worst.max(r);
+        }
+        for (jz, z) in prob.keep_out.iter().enumerate() {
+            let _ = jz;
+            let (ix, iy) = prob.position.expect("validated");
+            let d = (it.x[t][ix] - z.center[0]).hypot(it.x[t][iy] - z.center[1]);
+            let g = (z.radius - d).max(0.0);
+            viol += g;
+            worst = worst.max(g);
+        }
+        for i in 0..prob.constraints.count() {
+            let g = prob.constraints.eval(i, t, &it.x[t], &it.u[t - 1]).max(0.0);
+            viol += g;
+            worst = worst.max(g);
+        }
+        for &(i, upper, bound) in &lay.bx {
+            let g = if upper {
+                it.x[t][i] - bound
+            } else {
+                bound - it.x[t][i]
+            }
+            .max(0.0);
+            viol += g;
+            worst = worst.max(g);
+        }
+        for &(i, upper, bound) in &lay.bu {
+            let g = if upper {
+                it.u[t - 1][i] - bound
+            } else {
+                bound - it.u[t - 1][i]
+            }
+            .max(0.0);
+            viol += g;
+            worst = worst.max(g);
+        }
+        if let Some(r) = prob.control_radius {
+            let g = (it.u[t - 1].norm() - r).max(0.0);
+            viol += g;
+            worst = worst.max(g);
+        }
+    }
+    j += prob.cost.terminal(&it.x[k], &it.p[k]);
+    if let Some(g) = &prob.goal {
+        let v = ((it.x[k] - g.center).norm() - g.radius).max(0.0);
+        viol += v;
+        worst = worst.max(v);
+    }
+    Measures {
+        objective: j,
+        viol,
+        primal_inf: worst,
+    }
+}
+
+/// Margins of every constraint, recomputed from scratch.
+fn residuals<M, S, C, G, const NX: usize, const NU: usize>(
+    prob: &Problem<M, S, C, G, NX, NU>,
+    lay: &Layout,
+    it: &Iterate<NX, NU>,
+) -> Residuals
+where
+    M: Dynamics<NX, NU>,
+    S: Observation<NX>,
+    C: Cost<NX, NU>,
+    G: StageConstraints<NX, NU>,
+{
+    let k = lay.k;
+    let mut r = Residuals::default();
+    for t in 1..=k {
+        let f = prob.model.dynamics().step(&it.x[t - 1], &it.u[t - 1]);
+        r.dynamics = r.dynamics.max((it.x[t] - f).amax());
+        let (_, post) =
+            prob.model
+                .covariance_step(&it.x[t - 1], &it.u[t - 1], &it.p[t - 1], &it.x[t]);
+        r.covariance = r.covariance.max((post - it.p[t]).amax());
+    }
+    if let Some(g) = &prob.goal {
+        r.goal_margin = Some(g.radius - (it.x[k] - g.center).norm());
+    }
+    if let Some(ru) = prob.control_radius {
+        r.control_margin = it.u.iter().map(|u| ru - u.norm()).collect();
+    }
+    if let Some((ix, iy)) = prob.position {
+        r.keep_out_margin = prob
+            .keep_out
+            .iter()
+            .map(|z| {
+                (1..=k)
+                    .map(|t| {
+                        (it.x[t][ix] - z.center[0]).hypot(it.x[t][iy] - z.center[1]) - z.radius
+                    })
+                    .collect()
+            })
+            .collect();
+    }
+    r.primal_inf = measure(prob, lay, it).primal_inf.max(r.covariance);
+    r
+}
+
+/// The violated constraints of an iterate, in the user's terms.
+fn violations<M, S, C, G, const NX: usize, const NU: usize>(
+    prob: &Problem<M, S, C, G, NX, NU>,
+    lay: &Layout,
+    it: &Iterate<NX, NU>,
+) -> Vec<Violation>
+where
+    M: Dynamics<NX, NU>,
+    S: Observation<NX>,
+    C: Cost<NX, NU>,
+    G: StageConstraints<NX, NU>,
+{
+    let tol = 1e-6;
+    let res = residuals(prob, lay, it);
+    let mut out = Vec::new();
+    if let Some(m) = res.goal_margin {
+        if m < -tol {
+            out.push(Violation {
+                constraint: "goal ball".into(),
+                steps: (lay.k, lay.k),
+                amount: -m,
+            });
+        }
+    }
+    for (j, margins) in res.keep_out_margin.iter().enumerate() {
+        let bad: Vec<usize> = (0..margins.len()).filter(|&i| margins[i] < -tol).collect();
+        if let (Some(&a), Some(&b)) = (bad.first(), bad.last()) {
+            let amount = bad.iter().map(|&i| -margins[i]).fold(0.0, f64::max);
+            out.push(Violation {
+                constraint: format!("keep-out zone {j}"),
+                steps: (a + 1, b + 1),
+                amount,
+            });
+        }
+    }
+    if res.dynamics > tol {
+        out.push(Violation {
+            constraint: "dynamics".into(),
+            steps: (1, lay.k),
+            amount: res.dynamics,
+        });
+    }
+    for i in 0..prob.constraints.count() {
+        let bad: Vec<(usize, f64)> = (1..=lay.k)
+            .map(|t| (t, prob.constraints.eval(i, t, &it.x[t], &it.u[t - 1])))
+            .filter(|&(_, g)| g > tol)
+            .collect();
+        if let (Some(a), Some(b)) = (bad.first(), bad.last()) {
+            let amount = bad.iter().map(|&(_, g)| g).fold(0.0, f64::max);
+            out.push(Violation {
+                constraint: prob.constraints.name(i),
+                steps: (a.0, b.0),
+                amount,
+            });
+        }
+    }
+    out
+}
