@@ -23,6 +23,7 @@
 mod error;
 mod observer;
 mod plan;
+mod policy;
 mod problem;
 mod qp;
 mod settings;
@@ -32,9 +33,13 @@ mod transcription;
 pub use error::SolveError;
 pub use observer::{IterationRecord, Observer, TablePrinter};
 pub use plan::{Multipliers, Plan, Residuals, Status, Timings, Violation};
+pub use policy::Policy;
 pub use problem::{
     BoxBounds, GoalBall, KeepOut, NoConstraints, Problem, ProblemBuilder, StageConstraints,
 };
 pub use qp::{ClarabelBackend, Cone, ConicBackend, ConicQp, QpSolution, QpStatus};
 pub use settings::{HessianMode, Settings};
 pub use sqp::{InitialGuess, solve, solve_with};
+
+#[cfg(test)]
+mod tests;

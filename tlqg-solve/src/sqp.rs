@@ -76,25 +76,25 @@ where
 /// The primal iterate: states and controls are free, covariances always
 /// the exact recursion of the states and controls.
 #[derive(Clone, Debug)]
-struct Iterate<const NX: usize, const NU: usize> {
-    x: Vec<SVector<f64, NX>>,
-    u: Vec<SVector<f64, NU>>,
-    p: Vec<SMatrix<f64, NX, NX>>,
-    prior: Vec<SMatrix<f64, NX, NX>>,
+pub(crate) struct Iterate<const NX: usize, const NU: usize> {
+    pub(crate) x: Vec<SVector<f64, NX>>,
+    pub(crate) u: Vec<SVector<f64, NU>>,
+    pub(crate) p: Vec<SMatrix<f64, NX, NX>>,
+    pub(crate) prior: Vec<SMatrix<f64, NX, NX>>,
 }
 
 /// Objective and constraint measures of an iterate.
 #[derive(Clone, Copy, Debug, Default)]
-struct Measures {
-    objective: f64,
+pub(crate) struct Measures {
+    pub(crate) objective: f64,
     /// l1 sum of violations (the merit function's penalty term).
-    viol: f64,
+    pub(crate) viol: f64,
     /// Largest violation.
-    primal_inf: f64,
+    pub(crate) primal_inf: f64,
 }
 
 /// Per-stage derivative caches, allocated once.
-struct StageCache {
+pub(crate) struct StageCache {
     sval: Vec<f64>,
     sjac: DMatrix<f64>,
     shess: DMatrix<f64>,
@@ -105,46 +105,46 @@ struct StageCache {
     v: Vec<f64>,
 }
 
-struct Sqp<'a, M, S, C, G, const NX: usize, const NU: usize> {
-    prob: &'a Problem<M, S, C, G, NX, NU>,
-    set: &'a Settings,
-    lay: Layout,
-    it: Iterate<NX, NU>,
-    meas: Measures,
+pub(crate) struct Sqp<'a, M, S, C, G, const NX: usize, const NU: usize> {
+    pub(crate) prob: &'a Problem<M, S, C, G, NX, NU>,
+    pub(crate) set: &'a Settings,
+    pub(crate) lay: Layout,
+    pub(crate) it: Iterate<NX, NU>,
+    pub(crate) meas: Measures,
     /// Multipliers in row order (covariance rows from the adjoint).
-    y: Vec<f64>,
-    stages: Vec<StageCache>,
-    jws: JacobianWorkspace,
-    hws: HessianWorkspace,
-    penalty: f64,
-    reg: f64,
+    pub(crate) y: Vec<f64>,
+    pub(crate) stages: Vec<StageCache>,
+    pub(crate) jws: JacobianWorkspace,
+    pub(crate) hws: HessianWorkspace,
+    pub(crate) penalty: f64,
+    pub(crate) reg: f64,
     /// Levenberg-Marquardt shift of the reduced control Hessian.
-    mu: f64,
+    pub(crate) mu: f64,
     /// l1 norm of the dynamics gaps of the current iterate.
-    gaps: f64,
+    pub(crate) gaps: f64,
     /// Trust-region radius on the controls, in units of `control_scale`.
-    radius: f64,
+    pub(crate) radius: f64,
     /// Per-component control scale: `r_u / sqrt(NU)`, else half the box
     /// width, else 1.
-    control_scale: [f64; NU],
+    pub(crate) control_scale: [f64; NU],
 
     /// Feedback gains `du = -K ds` of the last convexification sweep.
-    gains: Vec<DMatrix<f64>>,
-    a_sym: SymbolicSparseColMat<usize>,
-    a_ord: faer::sparse::Argsort<usize>,
-    p_sym: SymbolicSparseColMat<usize>,
-    p_ord: faer::sparse::Argsort<usize>,
-    a_vals: Vec<f64>,
-    p_vals: Vec<f64>,
-    q: Vec<f64>,
-    b: Vec<f64>,
-    start: Instant,
-    timings: Timings,
-    history: Vec<IterationRecord>,
+    pub(crate) gains: Vec<DMatrix<f64>>,
+    pub(crate) a_sym: SymbolicSparseColMat<usize>,
+    pub(crate) a_ord: faer::sparse::Argsort<usize>,
+    pub(crate) p_sym: SymbolicSparseColMat<usize>,
+    pub(crate) p_ord: faer::sparse::Argsort<usize>,
+    pub(crate) a_vals: Vec<f64>,
+    pub(crate) p_vals: Vec<f64>,
+    pub(crate) q: Vec<f64>,
+    pub(crate) b: Vec<f64>,
+    pub(crate) start: Instant,
+    pub(crate) timings: Timings,
+    pub(crate) history: Vec<IterationRecord>,
 }
 
 /// A convexifying term added to a subproblem (see `Sqp::augment`).
-enum Aug {
+pub(crate) enum Aug {
     /// `rho/2 (g + a^T d)^2` for the non-negative row `row`; `a` as `(column, value)`.
     Row {
         row: usize,
@@ -191,7 +191,7 @@ where
     C: Cost<NX, NU>,
     G: StageConstraints<NX, NU>,
 {
-    fn new(
+    pub(crate) fn new(
         prob: &'a Problem<M, S, C, G, NX, NU>,
         set: &'a Settings,
         guess: InitialGuess<'_, NX, NU>,
@@ -394,7 +394,7 @@ where
 
     /// First derivatives of every stage, then the covariance multipliers
     /// by the adjoint recursion. Returns a status if anything is not finite.
-    fn eval_first(&mut self) -> Result<(), Status> {
+    pub(crate) fn eval_first(&mut self) -> Result<(), Status> {
         self.fill_inputs();
         let prob = self.prob;
         for t in 1..=self.lay.k {
@@ -427,7 +427,7 @@ where
     /// current iterate, by the adjoint (costate) recursion: given the
     /// inequality and cone multipliers, they make the Lagrangian gradient
     /// vanish in every state and covariance variable.
-    fn multipliers(&mut self, a: &SparseColMat<usize, f64>) {
+    pub(crate) fn multipliers(&mut self, a: &SparseColMat<usize, f64>) {
         let l = &self.lay;
         let (k, m) = (l.k, l.m);
         let ar = a.as_ref();
@@ -480,7 +480,7 @@ where
 
     /// Exact second derivatives of the Lagrangian, one window
     /// `[x_{t-1}, P_{t-1}, u_{t-1}, x_t, P_t]` per stage.
-    fn eval_hessians(&mut self) -> Result<Vec<DMatrix<f64>>, Status> {
+    pub(crate) fn eval_hessians(&mut self) -> Result<Vec<DMatrix<f64>>, Status> {
         let prob = self.prob;
         let l = self.lay.clone();
         let nwin = l.nwin();
@@ -554,7 +554,7 @@ where
     /// `kappa/2 (|v + dv|^2 - r^2)` with `kappa = 0.9 z0 / r` (zero on the
     /// sphere, its gradient normal to it, so only the cone's dual moves).
     /// Adds the curvature to the windows and returns the linear terms.
-    fn augment(&self, windows: &mut [DMatrix<f64>]) -> (Vec<f64>, Vec<Aug>) {
+    pub(crate) fn augment(&self, windows: &mut [DMatrix<f64>]) -> (Vec<f64>, Vec<Aug>) {
         let l = &self.lay;
         let m = l.m;
         let mut lin = vec![0.0; l.n];
@@ -727,7 +727,7 @@ where
     /// objective equals the exact one plus `mu/2 |du|^2`. Fails when, with
     /// this `mu`, a stage's reduced Hessian in the controls is not safely
     /// positive definite (the caller raises `mu`).
-    fn convexify(
+    pub(crate) fn convexify(
         &self,
         windows: &[DMatrix<f64>],
         mu: f64,
@@ -804,11 +804,6 @@ where
             let quu = (&quu + quu.transpose()) * 0.5;
             let min_eig = quu.clone().symmetric_eigenvalues().min();
             if !(min_eig > 1e-8 * quu.amax().max(1e-8)) {
-                if std::env::var("TLQG_DEBUG").is_ok() {
-                    eprintln!(
-                        "convexify: mu {mu:.1e} fails at stage {t}: min eig of Quu {min_eig:.3e}"
-                    );
-                }
                 return None;
             }
             let qus = q.view((ns, 0), (NU, ns)).into_owned();
@@ -968,7 +963,7 @@ where
     }
 
     /// Right-hand side `b` and linear term `q` at the current iterate.
-    fn fill_vectors(&mut self) {
+    pub(crate) fn fill_vectors(&mut self) {
         let l = &self.lay;
         let m = l.m;
         let it = &self.it;
@@ -1042,7 +1037,7 @@ where
         }
     }
 
-    fn assemble_a(&mut self) -> SparseColMat<usize, f64> {
+    pub(crate) fn assemble_a(&mut self) -> SparseColMat<usize, f64> {
         let mut vals = std::mem::take(&mut self.a_vals);
         vals.clear();
         self.emit_a(&mut Emit::Values(&mut vals));
@@ -1118,6 +1113,8 @@ where
         let mut iters = 0;
         let mut stall = 0usize;
         let mut last_primal = f64::INFINITY;
+        // The latest line search that met a non-finite model output: (iteration, step, what).
+        let mut last_nonfinite: Option<(usize, usize, String)> = None;
         let t0 = Instant::now();
         if let Err(s) = self.eval_first() {
             return self.finish(s, 0, observer);
@@ -1257,9 +1254,13 @@ where
             let merit0 = self.meas.objective + self.penalty * self.meas.viol;
             let mut alpha = 1.0;
             let mut accepted = None;
+            let mut nonfinite = None;
             while alpha >= set.min_step {
                 let trial = self.trial(d, alpha);
-                if let Some((it, ms)) = trial {
+                if let Err(e) = &trial {
+                    nonfinite = Some(e.clone());
+                }
+                if let Ok((it, ms)) = trial {
                     let merit = ms.objective + self.penalty * ms.viol;
                     let tol = 1e-12 * merit0.abs().max(1.0);
                     if merit
@@ -1269,29 +1270,15 @@ where
                         accepted = Some((it, ms));
                         break;
                     }
-                    if std::env::var("TLQG_TRACE").is_ok() {
-                        eprintln!(
-                            "reject alpha {alpha:.3e}: dJ {:.3e} viol {:.3e} -> {:.3e} (pen {:.1e}) pred {pred:.3e}",
-                            ms.objective - self.meas.objective,
-                            self.meas.viol,
-                            ms.viol,
-                            self.penalty
-                        );
-                    }
                 }
                 alpha *= 0.5;
             }
             self.timings.line_search += tl.elapsed().as_secs_f64();
+            if let Some((step, what)) = &nonfinite {
+                last_nonfinite = Some((iters, *step, what.clone()));
+            }
             match accepted {
                 Some((it, ms)) => {
-                    if std::env::var("TLQG_TRACE").is_ok() {
-                        let pts: Vec<String> =
-                            it.x.iter()
-                                .step_by(4)
-                                .map(|x| format!("({:.2},{:.2})", x[0], x[1]))
-                                .collect();
-                        eprintln!("traj: {}", pts.join(" "));
-                    }
                     rec.step = alpha;
                     self.it = it;
                     self.meas = ms;
@@ -1324,10 +1311,12 @@ where
                         iters += 1;
                         continue;
                     }
-                    status = if self.meas.primal_inf > set.tol_primal {
-                        Status::LocallyInfeasible(violations(self.prob, &self.lay, &self.it))
-                    } else {
-                        Status::LineSearchFailed
+                    status = match nonfinite {
+                        Some((step, what)) => Status::NonFiniteEvaluation { step, what },
+                        None if self.meas.primal_inf > set.tol_primal => {
+                            Status::LocallyInfeasible(violations(self.prob, &self.lay, &self.it))
+                        }
+                        None => Status::LineSearchFailed,
                     };
                     self.push_record(rec, observer);
                     break;
@@ -1344,8 +1333,18 @@ where
                 }
                 if stall >= 5 {
                     if self.penalty >= 1e9 {
-                        status =
-                            Status::LocallyInfeasible(violations(self.prob, &self.lay, &self.it));
+                        status = match &last_nonfinite {
+                            // Steps towards feasibility kept meeting NaN or infinity.
+                            Some((i, step, what)) if i + 5 >= iters => {
+                                Status::NonFiniteEvaluation {
+                                    step: *step,
+                                    what: what.clone(),
+                                }
+                            }
+                            _ => Status::LocallyInfeasible(violations(
+                                self.prob, &self.lay, &self.it,
+                            )),
+                        };
                         let te = Instant::now();
                         let _ = self.eval_first();
                         self.timings.evaluation += te.elapsed().as_secs_f64();
@@ -1406,7 +1405,7 @@ where
     /// the recursion. It closes the dynamics gaps exactly (no Maratos
     /// effect from the dynamics) and agrees with the linear step to first
     /// order. `None` if the model is not finite there.
-    fn trial(&self, d: &[f64], alpha: f64) -> Option<(Iterate<NX, NU>, Measures)> {
+    fn trial(&self, d: &[f64], alpha: f64) -> Result<(Iterate<NX, NU>, Measures), (usize, String)> {
         let l = &self.lay;
         let m = l.m;
         let model = &self.prob.model;
@@ -1451,15 +1450,18 @@ where
             let gap = model.dynamics().step(&cur.x[t - 1], &cur.u[t - 1]) - cur.x[t];
             let x = model.dynamics().step(&it.x[t - 1], &u) - gap * (1.0 - alpha);
             if !x.iter().all(|v| v.is_finite()) {
-                return None;
+                return Err((t, "state (motion model output)".into()));
             }
             let prior = model.predict(&it.x[t - 1], &u, &it.p[t - 1]);
-            let (post, (min_s, _)) = model.update(&prior, &x);
-            if !(min_s > 0.0)
-                || !post.iter().all(|v| v.is_finite())
-                || !prior.iter().all(|v| v.is_finite())
-            {
-                return None;
+            if !prior.iter().all(|v| v.is_finite()) {
+                return Err((t, "prior covariance".into()));
+            }
+            let (post, (min_s, comp)) = model.update(&prior, &x);
+            if !(min_s > 0.0) {
+                return Err((t, format!("innovation variance of measurement {comp}")));
+            }
+            if !post.iter().all(|v| v.is_finite()) {
+                return Err((t, "posterior covariance".into()));
             }
             it.u[t - 1] = u;
             it.x[t] = x;
@@ -1467,7 +1469,13 @@ where
             it.p[t] = post;
         }
         let ms = measure(self.prob, l, &it);
-        (ms.objective.is_finite() && ms.viol.is_finite()).then_some((it, ms))
+        if !ms.objective.is_finite() {
+            return Err((l.k, "objective".into()));
+        }
+        if !ms.viol.is_finite() {
+            return Err((l.k, "constraint violation".into()));
+        }
+        Ok((it, ms))
     }
 
     fn finish(
@@ -1567,7 +1575,7 @@ where
 }
 
 /// Objective and violations of an iterate (covariances already rolled out).
-fn measure<M, S, C, G, const NX: usize, const NU: usize>(
+pub(crate) fn measure<M, S, C, G, const NX: usize, const NU: usize>(
     prob: &Problem<M, S, C, G, NX, NU>,
     lay: &Layout,
     it: &Iterate<NX, NU>,

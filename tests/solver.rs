@@ -1,0 +1,362 @@
+//! The trajectory optimiser on paper-car, closed-form cases and bad input.
+
+use nalgebra::{DMatrix, Matrix2, SMatrix, SVector, Vector2, Vector3};
+use tlqg::model::{
+    BeliefModel, CostSum, Dynamics, LinearSensor, Noise, Point, RangeBearing, Scalar, Unicycle,
+    total_cost,
+};
+use tlqg::paper_car;
+use tlqg::solve::{InitialGuess, Plan, Problem, Settings, SolveError, Status, solve, solve_with};
+
+/// Every number of a plan re-derived independently: the controls rolled out
+/// through the model give the plan's states, covariances and objective.
+fn rederive<M, S, C, G, const NX: usize, const NU: usize>(
+    problem: &Problem<M, S, C, G, NX, NU>,
+    plan: &Plan<NX, NU>,
+) -> f64
+where
+    M: Dynamics<NX, NU>,
+    S: tlqg::model::Observation<NX>,
+    C: tlqg::model::Cost<NX, NU>,
+{
+    let traj = problem
+        .model()
+        .rollout(problem.start(), &plan.controls)
+        .expect("finite rollout");
+    for t in 0..=problem.horizon() {
+        assert!(
+            (traj.states[t] - plan.states[t]).amax() < 1e-9,
+            "state {t} differs from the rollout"
+        );
+        assert!(
+            (traj.posteriors[t] - plan.covariances[t]).amax() < 1e-12,
+            "covariance {t} differs"
+        );
+    }
+    total_cost(problem.cost(), &traj)
+}
+
+#[test]
+fn paper_car_converges_to_the_reference_optimum() {
+    let problem = paper_car::problem(1.0, 40).unwrap();
+    let plan = solve(&problem, &Settings::default()).unwrap();
+    assert_eq!(plan.status, Status::Converged, "{}", plan.status);
+    assert!(plan.iterations <= 50, "{} iterations", plan.iterations);
+    // Recorded objective; the CasADi + IPOPT reference (problem.md) is 2.1815121.
+    assert!(
+        (plan.objective - 2.1815121).abs() < 5e-7,
+        "J = {:.9}",
+        plan.objective
+    );
+    // Independent re-evaluation.
+    let j = rederive(&problem, &plan);
+    assert!(
+        (j - plan.objective).abs() < 1e-10,
+        "rollout J {j} vs plan J {}",
+        plan.objective
+    );
+    // Every constraint holds to 1e-6, and the KKT conditions to the tolerances.
+    let r = &plan.residuals;
+    assert!(
+        r.primal_inf <= 1e-6 && r.dynamics <= 1e-9 && r.covariance <= 1e-12,
+        "{r:?}"
+    );
+    assert!(r.goal_margin.unwrap() >= -1e-6);
+    assert!(r.control_margin.iter().all(|&m| m >= -1e-6));
+    let s = Settings::default();
+    assert!(r.dual_inf <= s.tol_dual && r.compl <= s.tol_compl, "{r:?}");
+    // The keep-out zone is active: touched, not entered.
+    let min_margin = r.keep_out_margin[0]
+        .iter()
+        .copied()
+        .fold(f64::INFINITY, f64::min);
+    assert!(
+        min_margin.abs() < 1e-6,
+        "closest approach to the zone {min_margin}"
+    );
+    // The path passes right of the zone (problem.md) and ends in the goal ball.
+    let t_mid = (1..=40).min_by(|&a, &b| {
+        let d = |t: usize| (plan.states[t][1] - 0.1).abs();
+        d(a).partial_cmp(&d(b)).unwrap()
+    });
+    assert!(
+        plan.states[t_mid.unwrap()][0] > 2.4,
+        "passes left of the zone"
+    );
+    // Multipliers are consistent: the goal and keep-out ones are active.
+    assert!(plan.multipliers.goal.as_ref().unwrap()[0] > 0.0);
+}
+
+#[test]
+fn k_sweep_converges_within_fifty_iterations() {
+    // (K, objective recorded with this solver); the covariance sum grows with K.
+    for (k, j) in [
+        (20, 1.2464311),
+        (80, 3.7238074),
+        (160, 6.3797073),
+        (320, 11.0511579),
+    ] {
+        let problem = paper_car::problem(1.0, k).unwrap();
+        let plan = solve(&problem, &Settings::default()).unwrap();
+        assert_eq!(plan.status, Status::Converged, "K = {k}: {}", plan.status);
+        assert!(
+            plan.iterations <= 50,
+            "K = {k}: {} iterations",
+            plan.iterations
+        );
+        assert!(plan.residuals.primal_inf <= 1e-6, "K = {k}");
+        assert!(
+            (plan.objective - j).abs() < 1e-6,
+            "K = {k}: J = {:.9}",
+            plan.objective
+        );
+        assert!((rederive(&problem, &plan) - plan.objective).abs() < 1e-9);
+    }
+}
+
+/// Point model with a linear sensor: the covariances do not depend on the
+/// controls, so the optimum is the minimum-energy control into the goal
+/// ball: constant velocity to the ball's point nearest the free end point.
+#[test]
+fn linear_gaussian_case_matches_the_minimum_energy_solution() {
+    let (k, dt, w) = (25usize, 0.2, 0.3);
+    let sensor = LinearSensor::<2>::new(&DMatrix::identity(2, 2), &[0.05, 0.08]).unwrap();
+    let model = BeliefModel::new(
+        Point { dt },
+        sensor,
+        Noise::diagonal(1.0, [0.1, 0.2], [0.02, 0.01]),
+    )
+    .unwrap();
+    let x0 = Vector2::new(0.5, -1.0);
+    let goal = Vector2::new(3.0, 2.0);
+    let r_g = 0.4;
+    let problem = Problem::builder(model.clone(), CostSum::paper(Matrix2::identity() * w))
+        .horizon(k)
+        .start(x0)
+        .goal(goal, r_g)
+        .build()
+        .unwrap();
+    let plan = solve(&problem, &Settings::default()).unwrap();
+    assert_eq!(plan.status, Status::Converged, "{}", plan.status);
+    let target = goal - (goal - x0).normalize() * r_g;
+    let u_star = (target - x0) / (k as f64 * dt);
+    for (t, u) in plan.controls.iter().enumerate() {
+        assert!(
+            (u - u_star).amax() < 1e-6,
+            "u[{t}] = {u:?}, expected {u_star:?}"
+        );
+    }
+    let traces = model
+        .rollout(&x0, &vec![Vector2::zeros(); k])
+        .unwrap()
+        .trace_sum();
+    let j_star = traces + k as f64 * w * u_star.norm_squared();
+    assert!(
+        (plan.objective - j_star).abs() < 1e-8,
+        "J {} vs {}",
+        plan.objective,
+        j_star
+    );
+}
+
+#[test]
+fn warm_start_from_the_solution_converges_at_once() {
+    let problem = paper_car::problem(1.0, 40).unwrap();
+    let plan = solve(&problem, &Settings::default()).unwrap();
+    let again = solve_with(
+        &problem,
+        &Settings::default(),
+        InitialGuess::Warm(&plan),
+        &mut (),
+        &mut tlqg::solve::ClarabelBackend::default(),
+    )
+    .unwrap();
+    assert_eq!(again.status, Status::Converged);
+    assert!(again.iterations <= 2, "{} iterations", again.iterations);
+    assert!((again.objective - plan.objective).abs() < 1e-9);
+}
+
+#[test]
+fn tiny_time_limit_returns_the_best_iterate() {
+    let problem = paper_car::problem(1.0, 40).unwrap();
+    let s = Settings {
+        max_time: std::time::Duration::from_micros(1),
+        ..Settings::default()
+    };
+    let plan = solve(&problem, &s).unwrap();
+    assert_eq!(plan.status, Status::TimeLimit);
+    assert!(plan.states.iter().all(|x| x.iter().all(|v| v.is_finite())));
+    assert!(plan.objective.is_finite());
+}
+
+#[test]
+fn plainly_unreachable_goal_is_rejected_with_the_shortfall() {
+    let model = paper_car::belief_model(1.0).unwrap();
+    let err = Problem::builder(model, CostSum::paper(Matrix2::identity() * 0.02))
+        .horizon(40)
+        .start(paper_car::start())
+        .goal(Vector3::new(12.0, 1.0, 0.0), 0.1)
+        .control_radius(1.5)
+        .build()
+        .unwrap_err();
+    match err {
+        SolveError::GoalOutOfReach {
+            reach, shortfall, ..
+        } => {
+            assert!((reach - 6.0).abs() < 1e-12);
+            let d = (10.0f64.powi(2) + 2.0f64.powi(2)).sqrt() - 0.1;
+            assert!((shortfall - (d - 6.0)).abs() < 1e-9);
+        }
+        e => panic!("wrong error {e}"),
+    }
+}
+
+#[test]
+fn start_inside_a_keep_out_zone_is_rejected() {
+    let model = paper_car::belief_model(1.0).unwrap();
+    let err = Problem::builder(model, CostSum::paper(Matrix2::identity() * 0.02))
+        .horizon(40)
+        .start(Vector3::new(2.3, 0.0, 0.0))
+        .goal(paper_car::goal(), 0.1)
+        .keep_out([2.4, 0.1], 0.4)
+        .build()
+        .unwrap_err();
+    assert!(
+        matches!(err, SolveError::StartInKeepOut { zone: 0, .. }),
+        "{err}"
+    );
+    assert!(err.to_string().contains("inside keep-out zone 0"), "{err}");
+}
+
+#[test]
+fn goal_inside_a_keep_out_zone_is_locally_infeasible() {
+    let model = paper_car::belief_model(1.0).unwrap();
+    let problem = Problem::builder(model, CostSum::paper(Matrix2::identity() * 0.02))
+        .horizon(40)
+        .start(paper_car::start())
+        .goal(Vector3::new(2.4, 0.1, 0.0), 0.1)
+        .control_radius(1.5)
+        .keep_out([2.4, 0.1], 0.4)
+        .build()
+        .unwrap();
+    let plan = solve(
+        &problem,
+        &Settings {
+            max_iter: 100,
+            ..Settings::default()
+        },
+    )
+    .unwrap();
+    match &plan.status {
+        Status::LocallyInfeasible(v) => {
+            assert!(!v.is_empty());
+            let text = plan.status.to_string();
+            assert!(
+                text.contains("goal ball") || text.contains("keep-out zone 0"),
+                "{text}"
+            );
+            assert!(v.iter().all(|x| x.amount > 1e-3), "{text}");
+        }
+        s => panic!("expected locally infeasible, got {s}"),
+    }
+    assert!(plan.states.iter().all(|x| x.iter().all(|v| v.is_finite())));
+}
+
+/// A unicycle whose motion model breaks down (returns NaN) right of x = 2.6.
+#[derive(Clone)]
+struct Broken;
+impl Dynamics<3, 2> for Broken {
+    fn step<D: Scalar>(&self, x: &SVector<D, 3>, u: &SVector<D, 2>) -> SVector<D, 3> {
+        let y = Unicycle { dt: 0.1 }.step(x, u);
+        if x[0].re() > 2.6 {
+            y.map(|v| v * f64::NAN)
+        } else {
+            y
+        }
+    }
+    fn dt(&self) -> f64 {
+        0.1
+    }
+}
+
+#[test]
+fn non_finite_model_outputs_never_give_a_nan_plan() {
+    let model = BeliefModel::new(
+        Broken,
+        RangeBearing::new(paper_car::LANDMARKS.to_vec(), 0.01, 0.1),
+        Noise::diagonal(1.0, [0.01; 3], [0.01; 3]),
+    )
+    .unwrap();
+    let problem = Problem::builder(model, CostSum::paper(Matrix2::identity() * 0.02))
+        .horizon(40)
+        .start(paper_car::start())
+        .goal(paper_car::goal(), 0.1)
+        .control_radius(1.5)
+        .build()
+        .unwrap();
+    let plan = solve(
+        &problem,
+        &Settings {
+            max_iter: 60,
+            ..Settings::default()
+        },
+    )
+    .unwrap();
+    // The goal lies beyond the broken region's edge: the solver steps back
+    // from the NaN region and says why it stopped, naming the step.
+    match &plan.status {
+        Status::NonFiniteEvaluation { step, what } => {
+            assert!(*step >= 1 && *step <= 40, "step {step}");
+            assert!(what.contains("state"), "{what}");
+        }
+        s => panic!("expected a non-finite-evaluation status, got {s}"),
+    }
+    assert!(
+        plan.states.iter().all(|x| x.iter().all(|v| v.is_finite())),
+        "{}",
+        plan.status
+    );
+    assert!(
+        plan.covariances
+            .iter()
+            .all(|p| p.iter().all(|v| v.is_finite()))
+    );
+    assert!(plan.objective.is_finite());
+    // The states that feed the model stay where it is finite.
+    assert!(plan.states[..40].iter().all(|x| x[0] <= 2.6));
+
+    // An initial guess that already leaves the finite region is an error naming the step.
+    let controls = vec![Vector2::new(1.5, 0.0); 40];
+    let err = solve_with(
+        &problem,
+        &Settings::default(),
+        InitialGuess::Controls(&controls),
+        &mut (),
+        &mut tlqg::solve::ClarabelBackend::default(),
+    )
+    .unwrap_err();
+    assert!(err.to_string().contains("step"), "{err}");
+}
+
+#[test]
+fn bad_settings_are_rejected() {
+    let problem = paper_car::problem(1.0, 40).unwrap();
+    let s = Settings {
+        tol_dual: -1.0,
+        ..Settings::default()
+    };
+    let err = solve(&problem, &s).unwrap_err();
+    assert_eq!(
+        err.to_string(),
+        "settings.tol_dual is -1 (it must be positive and finite)"
+    );
+    let err = Problem::builder(
+        paper_car::belief_model(1.0).unwrap(),
+        CostSum::paper(Matrix2::identity() * 0.02),
+    )
+    .start(paper_car::start())
+    .build()
+    .unwrap_err();
+    assert_eq!(err.to_string(), "horizon is 0 (it must be at least 1)");
+    let _ = SMatrix::<f64, 2, 2>::identity();
+}

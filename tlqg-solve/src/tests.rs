@@ -1,0 +1,331 @@
+//! Unit tests of the transcription: its Jacobian, gradient and Lagrangian
+//! Hessian against finite differences, and the convexification's exactness
+//! on the linearised dynamics.
+
+use super::problem::{Problem, StageConstraints};
+use super::settings::Settings;
+use super::sqp::{InitialGuess, Sqp};
+use nalgebra::{DMatrix, Matrix2, SVector, Vector2, Vector3};
+use tlqg_ad::{FdOptions, FdReport, Scalar, fd_jacobian};
+use tlqg_model::sym::{pack, sym_len, unpack};
+use tlqg_model::{
+    BeliefModel, BuiltinCost, Circle, CostSum, Noise, ObstacleBarrier, RangeBearing, Unicycle,
+};
+
+/// A user constraint coupling speed and turn rate: `v * omega <= 0.8`.
+#[derive(Clone)]
+struct SpeedTurn;
+impl StageConstraints<3, 2> for SpeedTurn {
+    fn count(&self) -> usize {
+        1
+    }
+    fn eval<D: Scalar>(&self, _i: usize, _t: usize, _x: &SVector<D, 3>, u: &SVector<D, 2>) -> D {
+        u[0] * u[1] - 0.8
+    }
+}
+
+type TestProblem = Problem<Unicycle, RangeBearing, CostSum<BuiltinCost<2>>, SpeedTurn, 3, 2>;
+
+fn problem(k: usize) -> TestProblem {
+    let model = BeliefModel::new(
+        Unicycle { dt: 0.1 },
+        RangeBearing::new(vec![[1.2, 0.4], [4.0, 0.6]], 0.01, 0.1),
+        Noise::diagonal(1.0, [0.01; 3], [0.01; 3]),
+    )
+    .unwrap();
+    let barrier = ObstacleBarrier {
+        zones: vec![Circle {
+            center: [2.4, 0.1],
+            radius: 0.4,
+        }],
+        width: 0.3,
+        position: (0, 1),
+    };
+    let cost = CostSum::paper(Matrix2::identity() * 0.02)
+        .with("barrier", 0.1, BuiltinCost::Barrier(barrier))
+        .unwrap();
+    Problem::builder(model, cost)
+        .horizon(k)
+        .start(Vector3::new(2.0, -1.0, 0.0))
+        .goal(Vector3::new(2.6, -0.6, 0.3), 0.1)
+        .control_radius(1.5)
+        .keep_out([2.4, 0.1], 0.4)
+        .state_bounds(
+            SVector::from([-10.0, -10.0, f64::NEG_INFINITY]),
+            SVector::from([10.0, 10.0, f64::INFINITY]),
+        )
+        .constraints(SpeedTurn)
+        .build()
+        .unwrap()
+}
+
+/// A deterministic pseudo-random sequence in [-1, 1).
+fn noise(seed: u64) -> impl FnMut() -> f64 {
+    let mut s = seed;
+    move || {
+        s = s
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((s >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+    }
+}
+
+/// Reads the primal variables `[u_{t-1}, x_t, P_t]_t` of the iterate.
+fn get_z(
+    s: &Sqp<'_, Unicycle, RangeBearing, CostSum<BuiltinCost<2>>, SpeedTurn, 3, 2>,
+) -> Vec<f64> {
+    let l = &s.lay;
+    let mut z = vec![0.0; l.n_main];
+    for t in 1..=l.k {
+        z[l.col_u(t)..l.col_u(t) + 2].copy_from_slice(s.it.u[t - 1].as_slice());
+        z[l.col_x(t)..l.col_x(t) + 3].copy_from_slice(s.it.x[t].as_slice());
+        pack(&s.it.p[t], &mut z[l.col_p(t)..l.col_p(t) + 6]);
+    }
+    z
+}
+
+/// Sets the primal variables and evaluates everything the subproblem needs.
+fn set_z(
+    s: &mut Sqp<'_, Unicycle, RangeBearing, CostSum<BuiltinCost<2>>, SpeedTurn, 3, 2>,
+    z: &[f64],
+) {
+    let l = s.lay.clone();
+    for t in 1..=l.k {
+        s.it.u[t - 1] = Vector2::from_column_slice(&z[l.col_u(t)..l.col_u(t) + 2]);
+        s.it.x[t] = Vector3::from_column_slice(&z[l.col_x(t)..l.col_x(t) + 3]);
+        s.it.p[t] = unpack(&z[l.col_p(t)..l.col_p(t) + 6]);
+    }
+    s.eval_first().expect("finite");
+    s.fill_vectors();
+}
+
+/// A point away from the optimum, with dynamics gaps and covariances off
+/// their recursion, and random multipliers.
+fn perturbed<'a>(
+    p: &'a TestProblem,
+    settings: &'a Settings,
+) -> (
+    Sqp<'a, Unicycle, RangeBearing, CostSum<BuiltinCost<2>>, SpeedTurn, 3, 2>,
+    Vec<f64>,
+) {
+    let mut r = noise(7);
+    let controls: Vec<_> = (0..p.horizon())
+        .map(|_| Vector2::new(0.8 + 0.3 * r(), 0.9 * r()))
+        .collect();
+    let mut s = Sqp::new(p, settings, InitialGuess::Controls(&controls)).unwrap();
+    let mut z = get_z(&s);
+    for v in z.iter_mut() {
+        *v += 0.01 * r();
+    }
+    set_z(&mut s, &z);
+    for y in s.y.iter_mut() {
+        *y = r();
+    }
+    (s, z)
+}
+
+fn dense(a: &faer::sparse::SparseColMat<usize, f64>) -> DMatrix<f64> {
+    let ar = a.as_ref();
+    let sym = ar.symbolic();
+    let mut d = DMatrix::zeros(ar.nrows(), ar.ncols());
+    for j in 0..ar.ncols() {
+        for k in sym.col_ptr()[j]..sym.col_ptr()[j + 1] {
+            d[(sym.row_idx()[k], j)] += ar.val()[k];
+        }
+    }
+    d
+}
+
+/// The nonlinear functions whose linearisations are the subproblem's rows:
+/// `c(z) = -b(z)` on the equality, keep-out and user rows.
+fn residual_rows(
+    s: &Sqp<'_, Unicycle, RangeBearing, CostSum<BuiltinCost<2>>, SpeedTurn, 3, 2>,
+) -> Vec<usize> {
+    let l = &s.lay;
+    let mut rows: Vec<usize> = (0..l.n_eq).collect();
+    for t in 1..=l.k {
+        rows.push(l.keep_row(t, 0));
+        rows.push(l.user_row(t, 0));
+    }
+    rows
+}
+
+#[test]
+fn constraint_jacobian_gradient_and_lagrangian_hessian_match_finite_differences() {
+    let p = problem(6);
+    let settings = Settings::default();
+    let (mut s, z0) = perturbed(&p, &settings);
+    let y = s.y.clone();
+    let rows = residual_rows(&s);
+    let n = s.lay.n_main;
+    let opts = FdOptions::default();
+
+    // Constraint Jacobian: the rows of A against differences of c(z).
+    let a = dense(&s.assemble_a());
+    let exact = DMatrix::from_fn(rows.len(), n, |i, j| a[(rows[i], j)]);
+    let fd = fd_jacobian(
+        |z, out| {
+            set_z(&mut s, z);
+            for (i, &r) in rows.iter().enumerate() {
+                out[i] = -s.b[r];
+            }
+        },
+        &z0,
+        rows.len(),
+        &opts,
+    );
+    let rep = FdReport::compare(&exact, &fd).unwrap();
+    rep.ensure(1e-6)
+        .unwrap_or_else(|e| panic!("constraint Jacobian: {e}\n{rep}"));
+
+    // Objective gradient against differences of J.
+    set_z(&mut s, &z0);
+    let grad = DMatrix::from_row_slice(1, n, &s.q[..n]);
+    let fd = fd_jacobian(
+        |z, out| {
+            set_z(&mut s, z);
+            out[0] = super::sqp::measure(s.prob, &s.lay, &s.it).objective;
+        },
+        &z0,
+        1,
+        &opts,
+    );
+    FdReport::compare(&grad, &fd).unwrap().ensure(1e-6).unwrap();
+
+    // Lagrangian Hessian (sum of the stage windows, before convexification)
+    // against differences of the Lagrangian gradient q + A^T y.
+    set_z(&mut s, &z0);
+    s.y.copy_from_slice(&y);
+    let windows = s.eval_hessians().unwrap();
+    let hess = global_hessian(&s, &windows);
+    let fd = fd_jacobian(
+        |z, out| {
+            set_z(&mut s, z);
+            let a = dense(&s.assemble_a());
+            for j in 0..n {
+                out[j] = s.q[j] + rows.iter().map(|&r| a[(r, j)] * y[r]).sum::<f64>();
+            }
+        },
+        &z0,
+        n,
+        &opts,
+    );
+    let rep = FdReport::compare(&hess, &fd).unwrap();
+    rep.ensure(1e-5)
+        .unwrap_or_else(|e| panic!("Lagrangian Hessian: {e}\n{rep}"));
+}
+
+/// The stage windows `[x_{t-1}, P_{t-1}, u_{t-1}, x_t, P_t]` summed into the
+/// full Hessian over the primal variables.
+fn global_hessian(
+    s: &Sqp<'_, Unicycle, RangeBearing, CostSum<BuiltinCost<2>>, SpeedTurn, 3, 2>,
+    windows: &[DMatrix<f64>],
+) -> DMatrix<f64> {
+    let l = &s.lay;
+    let off = 3 + sym_len(3);
+    let mut h = DMatrix::zeros(l.n_main, l.n_main);
+    for t in 1..=l.k {
+        let col = |a: usize| {
+            if t == 1 {
+                a.checked_sub(off).map(|a| l.col_u(1) + a)
+            } else {
+                Some(l.col_x(t - 1) + a)
+            }
+        };
+        for a in 0..l.nwin() {
+            for b in 0..l.nwin() {
+                if let (Some(i), Some(j)) = (col(a), col(b)) {
+                    h[(i, j)] += windows[t - 1][(a, b)];
+                }
+            }
+        }
+    }
+    h
+}
+
+/// On the linearised dynamics the convexified QP objective equals the exact
+/// (augmented) one up to a constant: their difference is the same at any
+/// two steps that satisfy the linearised equalities.
+#[test]
+fn convexification_is_exact_on_the_linearised_dynamics() {
+    let p = problem(8);
+    let settings = Settings::default();
+    let (mut s, _) = perturbed(&p, &settings);
+    // Multipliers of a converged-like point: positive where inequalities may bind.
+    let l = s.lay.clone();
+    let a = s.assemble_a();
+    s.multipliers(&a);
+    let mut windows = s.eval_hessians().unwrap();
+    let (aug, _) = s.augment(&mut windows);
+    let exact_h = global_hessian(&s, &windows);
+    let mut qcorr = vec![0.0; l.n];
+    let mut gains = vec![DMatrix::zeros(2, 3 + sym_len(3)); l.k];
+    let mut mu = 0.0;
+    let blocks = loop {
+        if let Some(b) = s.convexify(&windows, mu, &mut qcorr, &mut gains) {
+            break b;
+        }
+        mu = (mu * 10.0f64).max(1e-6);
+    };
+    // The shift mu adds mu/2 |du|^2 to the exact model.
+    let ad = dense(&a);
+    let mut r = noise(11);
+    let mut models = Vec::new();
+    for _ in 0..3 {
+        // A step satisfying the linearised equalities: random du, then x, P
+        // by forward substitution (the rows have +I on x_t and P_t).
+        let mut d = vec![0.0; l.n_main];
+        for t in 1..=l.k {
+            for i in 0..2 {
+                d[l.col_u(t) + i] = r();
+            }
+            for (rows, cols) in [(l.dyn_row(t), l.col_x(t)), (l.cov_row(t), l.col_p(t))] {
+                let nr = if rows == l.dyn_row(t) { 3 } else { 6 };
+                for i in 0..nr {
+                    let row = rows + i;
+                    let mut v = s.b[row];
+                    for j in 0..l.n_main {
+                        if j != cols + i {
+                            v -= ad[(row, j)] * d[j];
+                        }
+                    }
+                    d[cols + i] = v / ad[(row, cols + i)];
+                }
+            }
+        }
+        let dv = nalgebra::DVector::from_column_slice(&d);
+        let m_exact = (0..l.n_main).map(|j| (s.q[j] + aug[j]) * d[j]).sum::<f64>()
+            + 0.5 * (dv.transpose() * &exact_h * &dv)[0]
+            + 0.5
+                * mu
+                * (1..=l.k)
+                    .map(|t| d[l.col_u(t)].powi(2) + d[l.col_u(t) + 1].powi(2))
+                    .sum::<f64>();
+        let mut hb = DMatrix::zeros(l.n_main, l.n_main);
+        let ns = 3 + sym_len(3);
+        for t in 1..=l.k {
+            let (first, base) = if t == 1 {
+                (ns, l.col_u(1))
+            } else {
+                (0, l.col_x(t - 1))
+            };
+            for a in first..ns + 2 {
+                for b in first..ns + 2 {
+                    hb[(base + a - first, base + b - first)] += blocks[t - 1][(a, b)];
+                }
+            }
+        }
+        let m_conv = (0..l.n_main)
+            .map(|j| (s.q[j] + aug[j] + qcorr[j]) * d[j])
+            .sum::<f64>()
+            + 0.5 * (dv.transpose() * &hb * &dv)[0];
+        models.push(m_exact - m_conv);
+        // The convexified blocks are positive semidefinite.
+        for blk in &blocks {
+            assert!(blk.clone().symmetric_eigenvalues().min() > -1e-9 * blk.amax().max(1.0));
+        }
+    }
+    let scale = models.iter().map(|m| m.abs()).fold(1.0, f64::max);
+    assert!((models[0] - models[1]).abs() < 1e-9 * scale, "{models:?}");
+    assert!((models[0] - models[2]).abs() < 1e-9 * scale, "{models:?}");
+}
