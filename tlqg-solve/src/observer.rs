@@ -86,7 +86,7 @@ impl<W: Write> Observer for TablePrinter<W> {
         );
     }
     fn iter(&mut self, r: &IterationRecord) {
-        if r.iter % self.every == 0 {
+        if r.iter.is_multiple_of(self.every) {
             let _ = writeln!(
                 self.out,
                 "{:>4} {:>14.8e} {:>9.2e} {:>9.2e} {:>9.2e} {:>8.1e} {:>8.2e} {:>9.2e} {:>8.1e} {:>4} {:>8.4}",

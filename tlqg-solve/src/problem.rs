@@ -169,10 +169,10 @@ where
                 return Err(invalid("goal radius", g.radius, "positive and finite"));
             }
         }
-        if let Some(r) = self.control_radius {
-            if !(r.is_finite() && r > 0.0) {
-                return Err(invalid("control radius", r, "positive and finite"));
-            }
+        if let Some(r) = self.control_radius
+            && !(r.is_finite() && r > 0.0)
+        {
+            return Err(invalid("control radius", r, "positive and finite"));
         }
         if !self.keep_out.is_empty() && self.position.is_none() {
             return Err(invalid(
@@ -222,23 +222,20 @@ where
         // A goal plainly out of reach, for models that know their reach.
         if let (Some(g), Some(r_u), Some((ix, iy))) =
             (&self.goal, self.control_radius, self.position)
-        {
-            if let Some(reach) = self
+            && let Some(reach) = self
                 .model
                 .dynamics()
                 .max_travel(&self.start, self.horizon, r_u)
-            {
-                let d =
-                    (g.center[ix] - self.start[ix]).hypot(g.center[iy] - self.start[iy]) - g.radius;
-                if d > reach {
-                    return Err(SolveError::GoalOutOfReach {
-                        distance: d,
-                        reach,
-                        shortfall: d - reach,
-                        horizon: self.horizon,
-                        control_radius: r_u,
-                    });
-                }
+        {
+            let d = (g.center[ix] - self.start[ix]).hypot(g.center[iy] - self.start[iy]) - g.radius;
+            if d > reach {
+                return Err(SolveError::GoalOutOfReach {
+                    distance: d,
+                    reach,
+                    shortfall: d - reach,
+                    horizon: self.horizon,
+                    control_radius: r_u,
+                });
             }
         }
         Ok(())
@@ -266,14 +263,14 @@ fn check_box<const N: usize>(
                 "a non-empty interval",
             ));
         }
-        if let Some(s) = start {
-            if s[i] < b.lower[i] || s[i] > b.upper[i] {
-                return Err(invalid(
-                    format!("start[{i}]"),
-                    s[i],
-                    format!("within the {what}"),
-                ));
-            }
+        if let Some(s) = start
+            && (s[i] < b.lower[i] || s[i] > b.upper[i])
+        {
+            return Err(invalid(
+                format!("start[{i}]"),
+                s[i],
+                format!("within the {what}"),
+            ));
         }
     }
     Ok(())
@@ -415,14 +412,14 @@ where
         if !self.start_set {
             return Err(invalid("start", "missing", "given with .start(x0)"));
         }
-        if let Some((ix, iy)) = self.p.position {
-            if ix >= NX || iy >= NX {
-                return Err(invalid(
-                    "position indices",
-                    format!("({ix}, {iy})"),
-                    format!("below the state size {NX}"),
-                ));
-            }
+        if let Some((ix, iy)) = self.p.position
+            && (ix >= NX || iy >= NX)
+        {
+            return Err(invalid(
+                "position indices",
+                format!("({ix}, {iy})"),
+                format!("below the state size {NX}"),
+            ));
         }
         self.p.validate()?;
         Ok(self.p)

@@ -362,11 +362,11 @@ where
                     self.y[l.keep_row(t, j)] = *zj;
                 }
             }
-            if l.has_ctrl {
-                if let Some(c) = mult.control.get(t - 1) {
-                    for (i, ci) in c.iter().enumerate().take(1 + NU) {
-                        self.y[l.ctrl_row(t) + i] = *ci;
-                    }
+            if l.has_ctrl
+                && let Some(c) = mult.control.get(t - 1)
+            {
+                for (i, ci) in c.iter().enumerate().take(1 + NU) {
+                    self.y[l.ctrl_row(t) + i] = *ci;
                 }
             }
         }
@@ -803,7 +803,7 @@ where
             let quu = q.view((ns, ns), (NU, NU)).into_owned();
             let quu = (&quu + quu.transpose()) * 0.5;
             let min_eig = quu.clone().symmetric_eigenvalues().min();
-            if !(min_eig > 1e-8 * quu.amax().max(1e-8)) {
+            if min_eig.is_nan() || min_eig <= 1e-8 * quu.amax().max(1e-8) {
                 return None;
             }
             let qus = q.view((ns, 0), (NU, ns)).into_owned();
@@ -1457,7 +1457,7 @@ where
                 return Err((t, "prior covariance".into()));
             }
             let (post, (min_s, comp)) = model.update(&prior, &x);
-            if !(min_s > 0.0) {
+            if min_s.is_nan() || min_s <= 0.0 {
                 return Err((t, format!("innovation variance of measurement {comp}")));
             }
             if !post.iter().all(|v| v.is_finite()) {
@@ -1710,14 +1710,14 @@ where
     let tol = 1e-6;
     let res = residuals(prob, lay, it);
     let mut out = Vec::new();
-    if let Some(m) = res.goal_margin {
-        if m < -tol {
-            out.push(Violation {
-                constraint: "goal ball".into(),
-                steps: (lay.k, lay.k),
-                amount: -m,
-            });
-        }
+    if let Some(m) = res.goal_margin
+        && m < -tol
+    {
+        out.push(Violation {
+            constraint: "goal ball".into(),
+            steps: (lay.k, lay.k),
+            amount: -m,
+        });
     }
     for (j, margins) in res.keep_out_margin.iter().enumerate() {
         let bad: Vec<usize> = (0..margins.len()).filter(|&i| margins[i] < -tol).collect();
