@@ -63,7 +63,10 @@ pub use chunk::{
 pub use fd::{
     FdError, FdOptions, FdReport, check_gradient, check_jacobian, fd_gradient, fd_jacobian,
 };
-pub use nested::{gradient_nested, jacobian_nested, jacobian2_nested};
+pub use nested::{
+    contracted_jacobian_gradient, gradient_nested, hessian_vector_nested, jacobian_nested,
+    jacobian2_nested,
+};
 pub use second::{
     Dual2, HessianWorkspace, Hyper, ScalarFunction, hessian, hessian_weighted, second_derivatives,
 };

@@ -8,8 +8,8 @@ use crate::sym::{pack, sym_len, symmetrize, unpack};
 use nalgebra::{SMatrix, SVector};
 use num_dual::Dual;
 use tlqg_ad::{
-    HessianWorkspace, JacobianWorkspace, Scalar, VectorFunction, gradient_nested, hessian_weighted,
-    jacobian, jacobian_nested, num_dual,
+    JacobianWorkspace, Scalar, VectorFunction, contracted_jacobian_gradient, gradient_nested,
+    hessian_vector_nested, jacobian, jacobian_nested, num_dual,
 };
 
 /// The noise of a belief model: `x_0 ~ N(xbar_0, eps^2 Sigma_x0)`,
@@ -219,6 +219,58 @@ impl<M: Dynamics<NX, NU>, S: Observation<NX>, const NX: usize, const NU: usize>
         (prior, post)
     }
 
+    /// Reverse mode through one covariance step: the gradients of
+    /// `<Lambda, P+_t>` (for a symmetric weight `Lambda`) with respect to
+    /// `(x_{t-1}, u_{t-1}, P+_{t-1}, x_t)`, with `P+_{t-1}`'s as a full
+    /// symmetric matrix. Written for any scalar type, so that its forward
+    /// derivative gives exact second derivatives (forward over reverse).
+    #[allow(clippy::type_complexity)]
+    pub fn covariance_step_vjp<D: Scalar>(
+        &self,
+        x_prev: &SVector<D, NX>,
+        u_prev: &SVector<D, NU>,
+        p_prev: &SMatrix<D, NX, NX>,
+        x_next: &SVector<D, NX>,
+        lambda: &SMatrix<D, NX, NX>,
+    ) -> (SVector<D, NX>, SVector<D, NU>, SMatrix<D, NX, NX>, SVector<D, NX>) {
+        let e2 = self.noise.eps * self.noise.eps;
+        // Forward, keeping what the reverse sweep needs.
+        let ud: SVector<Dual<D>, NU> = u_prev.map(Dual::from_re);
+        let (_, a) = jacobian_nested(|x| self.dynamics.step(x, &ud), x_prev);
+        let mut p = symmetrize(&(a * p_prev * a.transpose() + self.q.map(D::from)));
+        let nz = self.sensor.nz();
+        let mut tape = Vec::with_capacity(nz);
+        for i in 0..nz {
+            let (_, h) = gradient_nested(|x| self.sensor.measure(i, x), x_next);
+            let r = self.sensor.noise_var(i, x_next) * e2;
+            let k = p * h;
+            let s = h.dot(&k) + r;
+            p -= k * k.transpose() / s;
+            tape.push((h, k, s));
+        }
+        // Reverse.
+        let mut pbar = symmetrize(lambda);
+        let mut xbar_next = SVector::<D, NX>::from_element(D::from(0.0));
+        for i in (0..nz).rev() {
+            let (h, k, s) = tape[i];
+            let p_i = p + k * k.transpose() / s;
+            let g = pbar * k;
+            let c = k.dot(&g) / (s * s);
+            let hbar = (p_i * g) * (D::from(-2.0) / s) + k * (c * 2.0);
+            let (_, _, hv) = hessian_vector_nested(|x| self.sensor.measure(i, x), x_next, &hbar);
+            let (_, gvar) = gradient_nested(|x| self.sensor.noise_var(i, x), x_next);
+            xbar_next += hv + gvar * (c * e2);
+            pbar = pbar - (g * h.transpose() + h * g.transpose()) / s + h * h.transpose() * c;
+            p = p_i;
+        }
+        // Prediction P- = A P A^T + Q.
+        let pbar_prev = a.transpose() * pbar * a;
+        let abar = (pbar * a * p_prev) * D::from(2.0);
+        let (_, xbar_prev, ubar) =
+            contracted_jacobian_gradient(|x, u| self.dynamics.step(x, u), x_prev, u_prev, &abar);
+        (xbar_prev, ubar, symmetrize(&pbar_prev), xbar_next)
+    }
+
     /// The nominal belief rollout of problem.md from `x0` under `controls`:
     /// `x^p_{t+1} = f(x^p_t, u^p_t)`, `P+_0 = eps^2 Sigma_x0` and the
     /// covariance recursion for `t = 1..K`.
@@ -287,18 +339,27 @@ impl<M: Dynamics<NX, NU>, S: Observation<NX>, const NX: usize, const NU: usize>
         jacobian(&CovarianceStep(self), w, value, jac, ws);
     }
 
-    /// Packed `P+_t`, its Jacobian and the Hessian of `lambda . P+_t`
-    /// (packed) with respect to the packed stage vector `w`.
+    /// The Hessian of `lambda . P+_t` (packed) with respect to the packed
+    /// stage vector `w`, by forward mode over [`Self::covariance_step_vjp`]
+    /// (two chunked passes for the unicycle's 14 inputs), symmetrised.
     pub fn covariance_step_hessian(
         &self,
         w: &[f64],
         lambda: &[f64],
-        value: &mut [f64],
-        jac: &mut nalgebra::DMatrix<f64>,
+        grad: &mut [f64],
         hess: &mut nalgebra::DMatrix<f64>,
-        ws: &mut HessianWorkspace,
+        ws: &mut JacobianWorkspace,
     ) {
-        hessian_weighted(&CovarianceStep(self), w, lambda, value, jac, hess, ws);
+        let f = CovarianceGradient { model: self, lambda };
+        jacobian(&f, w, grad, hess, ws);
+        let n = hess.nrows();
+        for i in 0..n {
+            for j in 0..i {
+                let v = 0.5 * (hess[(i, j)] + hess[(j, i)]);
+                hess[(i, j)] = v;
+                hess[(j, i)] = v;
+            }
+        }
     }
 }
 
@@ -398,6 +459,51 @@ impl<M: Dynamics<NX, NU>, S: Observation<NX>, const NX: usize, const NU: usize> 
         let xn = SVector::<D, NX>::from_fn(|i, _| w[l.x_next() + i]);
         let (_, post) = self.0.covariance_step(&xp, &u, &p, &xn);
         pack(&post, y);
+    }
+}
+
+/// The gradient of `lambda . P+_t` (packed weights) with respect to the
+/// packed stage vector `w`, as a [`VectorFunction`] (its Jacobian is the
+/// Hessian); see [`BeliefModel::covariance_step_hessian`].
+pub struct CovarianceGradient<'a, M, S, const NX: usize, const NU: usize> {
+    /// The model.
+    pub model: &'a BeliefModel<M, S, NX, NU>,
+    /// Packed weights on `P+_t`.
+    pub lambda: &'a [f64],
+}
+
+impl<M: Dynamics<NX, NU>, S: Observation<NX>, const NX: usize, const NU: usize> VectorFunction
+    for CovarianceGradient<'_, M, S, NX, NU>
+{
+    fn n_in(&self) -> usize {
+        StageLayout { nx: NX, nu: NU }.len()
+    }
+    fn n_out(&self) -> usize {
+        self.n_in()
+    }
+    fn eval<D: Scalar>(&self, w: &[D], y: &mut [D]) {
+        let l = StageLayout { nx: NX, nu: NU };
+        let xp = SVector::<D, NX>::from_fn(|i, _| w[l.x_prev() + i]);
+        let u = SVector::<D, NU>::from_fn(|i, _| w[l.u_prev() + i]);
+        let p: SMatrix<D, NX, NX> = unpack(&w[l.p_prev()..l.x_next()]);
+        let xn = SVector::<D, NX>::from_fn(|i, _| w[l.x_next() + i]);
+        // <Lambda, P> = lambda . pack(P): off-diagonal weights split in two.
+        let lam = SMatrix::<D, NX, NX>::from_fn(|i, j| {
+            let v = self.lambda[crate::sym::sym_index(NX, i, j)];
+            D::from(if i == j { v } else { 0.5 * v })
+        });
+        let (gx, gu, gp, gxn) = self.model.covariance_step_vjp(&xp, &u, &p, &xn, &lam);
+        y[l.x_prev()..l.x_prev() + NX].copy_from_slice(gx.as_slice());
+        y[l.u_prev()..l.u_prev() + NU].copy_from_slice(gu.as_slice());
+        // A packed off-diagonal entry stands for both (i, j) and (j, i).
+        let mut k = l.p_prev();
+        for j in 0..NX {
+            for i in j..NX {
+                y[k] = if i == j { gp[(i, i)] } else { gp[(i, j)] + gp[(j, i)] };
+                k += 1;
+            }
+        }
+        y[l.x_next()..l.x_next() + NX].copy_from_slice(gxn.as_slice());
     }
 }
 

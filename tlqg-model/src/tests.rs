@@ -112,6 +112,38 @@ fn covariance_step_derivatives_paper_car() {
     });
 }
 
+/// Forward over reverse: the adjoint gradient equals `J^T lambda` and its
+/// Jacobian equals the second-order forward Hessian and finite differences.
+#[test]
+fn covariance_step_reverse_mode_and_its_hessian() {
+    let model = paper_model();
+    let f = model.covariance_step_fn();
+    proptest!(config(24), |(xp in vec_in::<3>(-1.0, 5.0), u in vec_in::<2>(-1.5, 1.5),
+                           e in proptest::collection::vec(-1.0..1.0f64, 9),
+                           lam in proptest::collection::vec(-2.0..2.0f64, 6))| {
+        let xn = model.dynamics().step(&xp, &u);
+        prop_assume!(away_from_landmarks(&xn));
+        let mut w = vec![0.0; 14];
+        w[..3].copy_from_slice(xp.as_slice());
+        w[3..5].copy_from_slice(u.as_slice());
+        pack(&spd::<3>(&e), &mut w[5..11]);
+        w[11..].copy_from_slice(xn.as_slice());
+        let (mut val, mut jac) = (vec![0.0; 6], DMatrix::zeros(6, 14));
+        tlqg_ad::jacobian(&f, &w, &mut val, &mut jac, &mut tlqg_ad::JacobianWorkspace::new());
+        let mut grad = vec![0.0; 14];
+        let mut hess = DMatrix::zeros(14, 14);
+        model.covariance_step_hessian(&w, &lam, &mut grad, &mut hess, &mut tlqg_ad::JacobianWorkspace::new());
+        let jtl = jac.transpose() * nalgebra::DVector::from_column_slice(&lam);
+        for i in 0..14 {
+            prop_assert!((grad[i] - jtl[i]).abs() < 1e-10 * (1.0 + jtl[i].abs()), "gradient {i}: {} vs {}", grad[i], jtl[i]);
+        }
+        let mut h2 = DMatrix::zeros(14, 14);
+        tlqg_ad::hessian_weighted(&f, &w, &lam, &mut val, &mut jac, &mut h2, &mut tlqg_ad::HessianWorkspace::new());
+        let scale = h2.amax().max(1.0);
+        prop_assert!((&hess - &h2).amax() < 1e-9 * scale, "Hessians differ by {}", (&hess - &h2).amax());
+    });
+}
+
 #[test]
 fn covariance_step_derivatives_bicycle_with_two_sensor_types() {
     let model = BeliefModel::new(

@@ -13,6 +13,7 @@ use nalgebra::{DMatrix, DVector as DVec, SMatrix, SVector};
 use std::time::Instant;
 use tlqg_ad::{HessianWorkspace, JacobianWorkspace, hessian_weighted, jacobian};
 use tlqg_model::sym::{pack, sym_len};
+use tlqg_model::check::DynamicsFn;
 use tlqg_model::{Cost, Dynamics, ModelError, Observation};
 
 /// Where the iteration starts.
@@ -95,6 +96,10 @@ pub(crate) struct Measures {
 
 /// Per-stage derivative caches, allocated once.
 pub(crate) struct StageCache {
+    dval: Vec<f64>,
+    djac: DMatrix<f64>,
+    dhess: DMatrix<f64>,
+    cgrad: Vec<f64>,
     sval: Vec<f64>,
     sjac: DMatrix<f64>,
     shess: DMatrix<f64>,
@@ -268,6 +273,10 @@ where
         let ns = NX + sym_len(NX);
         let stages = (0..k)
             .map(|_| StageCache {
+                dval: vec![0.0; NX],
+                djac: DMatrix::zeros(NX, NX + NU),
+                dhess: DMatrix::zeros(NX + NU, NX + NU),
+                cgrad: vec![0.0; nw],
                 sval: vec![0.0; ns],
                 sjac: DMatrix::zeros(ns, nw),
                 shess: DMatrix::zeros(nw, nw),
@@ -490,24 +499,27 @@ where
             let mut hw = DMatrix::zeros(nwin, nwin);
             let c = &mut self.stages[t - 1];
             if exact {
-                let mut wts = vec![0.0; NX + l.m];
-                for i in 0..NX {
-                    wts[i] = -self.y[l.dyn_row(t) + i];
-                }
-                for i in 0..l.m {
-                    wts[NX + i] = -self.y[l.cov_row(t) + i];
-                }
+                // Dynamics: -lambda_dyn . f over (x_{t-1}, u_{t-1}), second-order forward.
+                let wd: Vec<f64> = (0..NX).map(|i| -self.y[l.dyn_row(t) + i]).collect();
                 hessian_weighted(
-                    &StageFn(prob),
-                    &c.w,
-                    &wts,
-                    &mut c.sval,
-                    &mut c.sjac,
-                    &mut c.shess,
+                    &DynamicsFn::<M, NX, NU>(prob.model.dynamics()),
+                    &c.w[..NX + NU],
+                    &wd,
+                    &mut c.dval,
+                    &mut c.djac,
+                    &mut c.dhess,
                     &mut self.hws,
                 );
-                if c.shess.iter().any(|v| !v.is_finite()) {
+                // Covariance: -lambda_cov . Phi over w, forward over reverse.
+                let wc: Vec<f64> = (0..l.m).map(|i| -self.y[l.cov_row(t) + i]).collect();
+                prob.model.covariance_step_hessian(&c.w, &wc, &mut c.cgrad, &mut c.shess, &mut self.jws);
+                if c.shess.iter().chain(c.dhess.iter()).any(|v| !v.is_finite()) {
                     return Err(non_finite("Hessian of the dynamics or covariance step", t));
+                }
+                for a in 0..NX + NU {
+                    for b2 in 0..NX + NU {
+                        c.shess[(a, b2)] += c.dhess[(a, b2)];
+                    }
                 }
                 for a in 0..l.nw() {
                     for b2 in 0..l.nw() {
