@@ -83,7 +83,8 @@ pub trait ConicBackend {
 /// The [Clarabel](https://clarabel.org) interior-point conic solver.
 #[derive(Clone, Debug)]
 pub struct ClarabelBackend {
-    /// Clarabel's own settings (quiet by default).
+    /// Clarabel's own settings (quiet, no presolve, tolerances `1e-10`, no
+    /// iterative refinement by default).
     pub settings: clarabel::solver::DefaultSettings<f64>,
 }
 
@@ -96,6 +97,10 @@ impl Default for ClarabelBackend {
             .tol_gap_abs(1e-10)
             .tol_gap_rel(1e-10)
             .tol_feas(1e-10)
+            // Refinement doubles the cost of every interior-point iteration and
+            // buys nothing the SQP needs (measured on paper-car: 76 ms instead of
+            // 136 ms of subproblem time, same iterates).
+            .iterative_refinement_enable(false)
             .build()
             .expect("valid Clarabel settings");
         Self { settings }

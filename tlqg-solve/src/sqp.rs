@@ -12,8 +12,8 @@ use faer::sparse::{Pair, SparseColMat, SymbolicSparseColMat};
 use nalgebra::{DMatrix, DVector as DVec, SMatrix, SVector};
 use std::time::Instant;
 use tlqg_ad::{HessianWorkspace, JacobianWorkspace, hessian_weighted, jacobian};
-use tlqg_model::sym::{pack, sym_len};
 use tlqg_model::check::DynamicsFn;
+use tlqg_model::sym::{pack, sym_len};
 use tlqg_model::{Cost, Dynamics, ModelError, Observation};
 
 /// Where the iteration starts.
@@ -512,7 +512,13 @@ where
                 );
                 // Covariance: -lambda_cov . Phi over w, forward over reverse.
                 let wc: Vec<f64> = (0..l.m).map(|i| -self.y[l.cov_row(t) + i]).collect();
-                prob.model.covariance_step_hessian(&c.w, &wc, &mut c.cgrad, &mut c.shess, &mut self.jws);
+                prob.model.covariance_step_hessian(
+                    &c.w,
+                    &wc,
+                    &mut c.cgrad,
+                    &mut c.shess,
+                    &mut self.jws,
+                );
                 if c.shess.iter().chain(c.dhess.iter()).any(|v| !v.is_finite()) {
                     return Err(non_finite("Hessian of the dynamics or covariance step", t));
                 }

@@ -1,0 +1,33 @@
+//! Criterion benchmarks of the planner: paper-car at K = 40, and the K
+//! sweep K in {20, 40, 80, 160, 320} with dt = 4 / K (problem.md).
+//!
+//! `cargo bench --bench solve`
+use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
+use std::hint::black_box;
+use std::time::Duration;
+use tlqg::paper_car;
+use tlqg::solve::{Settings, solve};
+
+fn paper_car_k40(c: &mut Criterion) {
+    let problem = paper_car::problem(1.0, 40).unwrap();
+    let settings = Settings::default();
+    c.bench_function("paper_car_k40", |b| {
+        b.iter(|| solve(black_box(&problem), &settings).unwrap())
+    });
+}
+
+fn k_sweep(c: &mut Criterion) {
+    let mut g = c.benchmark_group("k_sweep");
+    g.sample_size(10).measurement_time(Duration::from_secs(10));
+    for k in [20usize, 40, 80, 160, 320] {
+        let problem = paper_car::problem(1.0, k).unwrap();
+        let settings = Settings::default();
+        g.bench_with_input(BenchmarkId::from_parameter(k), &k, |b, _| {
+            b.iter(|| solve(black_box(&problem), &settings).unwrap())
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(benches, paper_car_k40, k_sweep);
+criterion_main!(benches);
