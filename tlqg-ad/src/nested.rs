@@ -87,7 +87,6 @@ pub fn jacobian2_nested<T: Scalar, const N1: usize, const N2: usize, const M: us
     (val, ja, jb)
 }
 
-
 /// Value, gradient and Hessian-vector product `(f, grad f, (d^2 f) v)` of a
 /// scalar function at a point of any scalar type `T` (`N` hyper-dual passes).
 pub fn hessian_vector_nested<T: Scalar, const N: usize>(
@@ -100,7 +99,9 @@ pub fn hessian_vector_nested<T: Scalar, const N: usize>(
     let mut hv = SVector::<T, N>::from_element(zero);
     let mut val = zero;
     for k in 0..N {
-        let xd = SVector::from_fn(|i, _| HyperDual::new(x[i], if i == k { T::from(1.0) } else { zero }, v[i], zero));
+        let xd = SVector::from_fn(|i, _| {
+            HyperDual::new(x[i], if i == k { T::from(1.0) } else { zero }, v[i], zero)
+        });
         let y = f(&xd);
         val = y.re;
         g[k] = y.eps1;
@@ -128,9 +129,16 @@ pub fn contracted_jacobian_gradient<T: Scalar, const N1: usize, const N2: usize,
     for j in 0..N1 {
         for k in 0..N1 + N2 {
             let ad = SVector::from_fn(|i, _| {
-                HyperDual::new(a[i], if i == k { one } else { zero }, if i == j { one } else { zero }, zero)
+                HyperDual::new(
+                    a[i],
+                    if i == k { one } else { zero },
+                    if i == j { one } else { zero },
+                    zero,
+                )
             });
-            let bd = SVector::from_fn(|i, _| HyperDual::new(b[i], if N1 + i == k { one } else { zero }, zero, zero));
+            let bd = SVector::from_fn(|i, _| {
+                HyperDual::new(b[i], if N1 + i == k { one } else { zero }, zero, zero)
+            });
             let y = f(&ad, &bd);
             let mut acc = zero;
             for i in 0..M {
@@ -153,8 +161,8 @@ pub fn contracted_jacobian_gradient<T: Scalar, const N1: usize, const N2: usize,
 mod tests {
     use super::*;
     use crate::{Dual1, jacobian2};
-    use num_dual::DualNum;
     use nalgebra::{Vector2, Vector3};
+    use num_dual::DualNum;
 
     fn f<D: Scalar>(x: &SVector<D, 3>, u: &SVector<D, 2>) -> SVector<D, 3> {
         let (s, c) = x[2].sin_cos();
@@ -189,12 +197,22 @@ mod tests {
         let (g0, g, hv) = hessian_vector_nested(|x| x[0] * x[0] * x[1] + x[2].sin(), &x, &v);
         assert!((g0 - (0.49 * -1.2 + 0.4f64.sin())).abs() < 1e-15);
         assert!((g[0] - 2.0 * 0.7 * -1.2).abs() < 1e-15);
-        let h = nalgebra::Matrix3::new(2.0 * -1.2, 1.4, 0.0, 1.4, 0.0, 0.0, 0.0, 0.0, -(0.4f64.sin()));
+        let h = nalgebra::Matrix3::new(
+            2.0 * -1.2,
+            1.4,
+            0.0,
+            1.4,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            -(0.4f64.sin()),
+        );
         assert!((hv - h * v).amax() < 1e-14);
         // Contraction of f's x-Jacobian with w, differentiated: compare with FD.
         let u = Vector2::new(1.5, -0.3);
         let w = SMatrix::<f64, 3, 3>::from_fn(|i, j| (i + 2 * j) as f64 * 0.1 - 0.2);
-        let (jac, ga, gb) = contracted_jacobian_gradient(|a, b| f(a, b), &x, &u, &w);
+        let (jac, ga, gb) = contracted_jacobian_gradient(f, &x, &u, &w);
         let contr = |x: &SVector<f64, 3>, u: &SVector<f64, 2>| {
             let (_, jx) = jacobian_nested(|xx| f(xx, &u.map(Dual::from_re)), x);
             (jx.component_mul(&w)).sum()

@@ -232,7 +232,12 @@ impl<M: Dynamics<NX, NU>, S: Observation<NX>, const NX: usize, const NU: usize>
         p_prev: &SMatrix<D, NX, NX>,
         x_next: &SVector<D, NX>,
         lambda: &SMatrix<D, NX, NX>,
-    ) -> (SVector<D, NX>, SVector<D, NU>, SMatrix<D, NX, NX>, SVector<D, NX>) {
+    ) -> (
+        SVector<D, NX>,
+        SVector<D, NU>,
+        SMatrix<D, NX, NX>,
+        SVector<D, NX>,
+    ) {
         let e2 = self.noise.eps * self.noise.eps;
         // Forward, keeping what the reverse sweep needs.
         let ud: SVector<Dual<D>, NU> = u_prev.map(Dual::from_re);
@@ -350,7 +355,10 @@ impl<M: Dynamics<NX, NU>, S: Observation<NX>, const NX: usize, const NU: usize>
         hess: &mut nalgebra::DMatrix<f64>,
         ws: &mut JacobianWorkspace,
     ) {
-        let f = CovarianceGradient { model: self, lambda };
+        let f = CovarianceGradient {
+            model: self,
+            lambda,
+        };
         jacobian(&f, w, grad, hess, ws);
         let n = hess.nrows();
         for i in 0..n {
@@ -499,7 +507,11 @@ impl<M: Dynamics<NX, NU>, S: Observation<NX>, const NX: usize, const NU: usize> 
         let mut k = l.p_prev();
         for j in 0..NX {
             for i in j..NX {
-                y[k] = if i == j { gp[(i, i)] } else { gp[(i, j)] + gp[(j, i)] };
+                y[k] = if i == j {
+                    gp[(i, i)]
+                } else {
+                    gp[(i, j)] + gp[(j, i)]
+                };
                 k += 1;
             }
         }
