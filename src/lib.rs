@@ -14,6 +14,11 @@
 #![forbid(unsafe_code)]
 #![warn(missing_docs)]
 
+/// The README's code blocks, compiled and run as doctests.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+pub struct ReadmeDoctests;
+
 pub use tlqg_ad as ad;
 pub use tlqg_model as model;
 pub use tlqg_solve as solve;
