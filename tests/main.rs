@@ -1,4 +1,5 @@
 //! Cross-crate integration tests, one test binary with a module per feature.
 
+mod exec;
 mod policy;
 mod solver;

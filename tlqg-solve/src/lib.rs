@@ -21,6 +21,7 @@
 #![allow(clippy::needless_range_loop)]
 
 mod error;
+mod exec;
 mod observer;
 mod plan;
 mod policy;
@@ -31,6 +32,10 @@ mod sqp;
 mod transcription;
 
 pub use error::SolveError;
+pub use exec::{
+    Belief, Ekf, ExecError, Kick, McSettings, McStats, ReplanRule, Run, SeparationRow, SimSettings,
+    monte_carlo, run_seed, separation, simulate, summarise, wrap_angle,
+};
 pub use observer::{IterationRecord, Observer, TablePrinter};
 pub use plan::{Multipliers, Plan, Residuals, Status, Timings, Violation};
 pub use policy::Policy;

@@ -23,6 +23,10 @@ pub struct Policy<const NX: usize, const NU: usize> {
     pub states: Vec<SVector<f64, NX>>,
     /// Nominal controls `u^p_0 .. u^p_{K-1}`.
     pub controls: Vec<SVector<f64, NU>>,
+    /// The state weight `W_x` the gains were computed with.
+    pub w_x: SMatrix<f64, NX, NX>,
+    /// The control weight `W_u` the gains were computed with.
+    pub w_u: SMatrix<f64, NU, NU>,
 }
 
 fn to_faer<const R: usize, const C: usize>(m: &SMatrix<f64, R, C>) -> Mat<f64> {
@@ -106,6 +110,8 @@ impl<const NX: usize, const NU: usize> Policy<NX, NU> {
             cost_to_go: pf,
             states: states.to_vec(),
             controls: controls.to_vec(),
+            w_x: *w_x,
+            w_u: *w_u,
         })
     }
 
