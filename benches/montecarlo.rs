@@ -11,16 +11,33 @@ use tlqg::solve::{McSettings, Policy, Settings, SimSettings, monte_carlo, solve}
 fn throughput(c: &mut Criterion) {
     let problem = paper_car::problem(1.0, 40).unwrap();
     let plan = solve(&problem, &Settings::default()).unwrap();
-    let policy =
-        Policy::for_plan(problem.model().dynamics(), &plan, &Matrix3::identity(), &(Matrix2::identity() * 0.02)).unwrap();
+    let policy = Policy::for_plan(
+        problem.model().dynamics(),
+        &plan,
+        &Matrix3::identity(),
+        &(Matrix2::identity() * 0.02),
+    )
+    .unwrap();
     let runs = 2000;
-    let settings = McSettings { runs, seed: 1, sim: SimSettings::default() };
+    let settings = McSettings {
+        runs,
+        seed: 1,
+        sim: SimSettings::default(),
+    };
     let mut g = c.benchmark_group("monte_carlo_paper_car");
-    g.throughput(Throughput::Elements(runs as u64)).sample_size(20);
+    g.throughput(Throughput::Elements(runs as u64))
+        .sample_size(20);
     for threads in [1, rayon::current_num_threads()] {
-        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
         g.bench_function(format!("{threads}_threads"), |b| {
-            b.iter(|| pool.install(|| monte_carlo(black_box(&problem), &plan, &policy, &settings).unwrap()))
+            b.iter(|| {
+                pool.install(|| {
+                    monte_carlo(black_box(&problem), &plan, &policy, &settings).unwrap()
+                })
+            })
         });
     }
     g.finish();
