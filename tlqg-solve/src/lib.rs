@@ -11,11 +11,37 @@
 //!
 //! solved by sequential conic programming: each iteration solves a convex
 //! QP with the goal and control balls as exact second-order cones, the
-//! keep-out zones linearised with elastic slacks, and an exact (projected)
-//! Lagrangian Hessian; an l1 merit line search globalises the iteration.
-//! After every step the covariances are recomputed from the new states
-//! and controls, so every iterate carries true, positive definite Kalman
-//! covariances and `tr(P)` cannot run off to minus infinity.
+//! keep-out zones linearised with elastic slacks, and the exact Lagrangian
+//! Hessian made convex by a backward Riccati sweep in the augmented state
+//! `(x, P)` (exact on the linearised dynamics). An l1 merit line search over
+//! nonlinear rollouts with the sweep's feedback, and a trust region on the
+//! controls, globalise the iteration; the rollouts recompute the
+//! covariances from the states and controls, so every iterate carries true,
+//! positive definite Kalman covariances and `tr(P)` cannot run off to minus
+//! infinity. Then [`Policy`] wraps LQR feedback around the plan and
+//! [`simulate`] / [`monte_carlo`] execute it with an extended Kalman filter.
+//!
+//! ```
+//! use tlqg_solve::{Problem, Settings, solve};
+//! use tlqg_model::{BeliefModel, CostSum, Noise, RangeBearing, Unicycle};
+//! use nalgebra::{Matrix2, Vector3};
+//!
+//! let model = BeliefModel::new(
+//!     Unicycle { dt: 0.2 },
+//!     RangeBearing::new(vec![[1.2, 0.4], [4.0, 0.6]], 0.01, 0.1),
+//!     Noise::diagonal(1.0, [0.01; 3], [0.01; 3]),
+//! )?;
+//! let problem = Problem::builder(model, CostSum::paper(Matrix2::identity() * 0.02))
+//!     .horizon(20)
+//!     .start(Vector3::new(2.0, -1.0, 0.0))
+//!     .goal(Vector3::new(3.0, 1.0, 0.0), 0.1)
+//!     .control_radius(1.5)
+//!     .build()?;
+//! let plan = solve(&problem, &Settings::default())?;
+//! assert!(plan.status.is_converged());
+//! assert!(plan.residuals.goal_margin.unwrap() >= -1e-6);
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
 #![forbid(unsafe_code)]
 #![warn(missing_docs)]
 #![allow(clippy::needless_range_loop)]

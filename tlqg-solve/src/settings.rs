@@ -6,11 +6,12 @@ use std::time::Duration;
 /// How the Lagrangian Hessian of the SQP subproblems is formed.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum HessianMode {
-    /// Exact second derivatives (nested duals) of every stage's constraints
-    /// and costs, each stage's block projected onto the positive
-    /// semidefinite cone (eigenvalues below zero set to zero), so the
-    /// subproblem stays convex and the block-banded structure is kept.
-    ExactProjected,
+    /// Exact second derivatives of every stage's dynamics, covariance step
+    /// (forward over reverse), costs and constraints. The subproblem is made
+    /// convex by a backward Riccati sweep that leaves it exact on the
+    /// linearised dynamics (with a Levenberg-Marquardt shift of the control
+    /// Hessian only where the reduced Hessian is not positive definite).
+    Exact,
     /// Only the costs' exact Hessians, constraint curvature dropped (a
     /// Gauss-Newton-like, structure-preserving approximation).
     CostOnly,
@@ -31,7 +32,7 @@ pub struct Settings {
     pub tol_dual: f64,
     /// Tolerance on the largest complementarity product. Default `1e-7`.
     pub tol_compl: f64,
-    /// Hessian of the subproblems. Default [`HessianMode::ExactProjected`].
+    /// Hessian of the subproblems. Default [`HessianMode::Exact`].
     pub hessian: HessianMode,
     /// Initial exact-penalty weight of the l1 merit function and of the
     /// elastic slacks. Default 10.
@@ -60,7 +61,7 @@ impl Default for Settings {
             tol_primal: 1e-8,
             tol_dual: 1e-6,
             tol_compl: 1e-7,
-            hessian: HessianMode::ExactProjected,
+            hessian: HessianMode::Exact,
             penalty_init: 10.0,
             armijo: 1e-4,
             min_step: 1e-8,

@@ -493,7 +493,7 @@ where
         let prob = self.prob;
         let l = self.lay.clone();
         let nwin = l.nwin();
-        let exact = self.set.hessian == HessianMode::ExactProjected;
+        let exact = self.set.hessian == HessianMode::Exact;
         let mut windows = Vec::with_capacity(l.k);
         for t in 1..=l.k {
             let mut hw = DMatrix::zeros(nwin, nwin);
