@@ -3,21 +3,14 @@
 //!
 //! `cargo bench --bench montecarlo`
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
-use nalgebra::{Matrix2, Matrix3};
 use std::hint::black_box;
 use tlqg::paper_car;
-use tlqg::solve::{McSettings, Policy, Settings, SimSettings, monte_carlo, solve};
+use tlqg::solve::{McSettings, Settings, SimSettings, monte_carlo, solve};
 
 fn throughput(c: &mut Criterion) {
     let problem = paper_car::problem(1.0, 40).unwrap();
     let plan = solve(&problem, &Settings::default()).unwrap();
-    let policy = Policy::for_plan(
-        problem.model().dynamics(),
-        &plan,
-        &Matrix3::identity(),
-        &(Matrix2::identity() * 0.02),
-    )
-    .unwrap();
+    let policy = paper_car::policy(&problem, &plan).unwrap();
     let runs = 2000;
     let settings = McSettings {
         runs,

@@ -3,9 +3,8 @@
 //!
 //! `cargo run --release --example plan_paper_car [K]` (default K = 40,
 //! `dt = 4 / K`).
-use nalgebra::{Matrix2, Matrix3};
 use tlqg::paper_car;
-use tlqg::solve::{Policy, Settings, solve};
+use tlqg::solve::{Settings, solve};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let k: usize = std::env::args()
@@ -40,12 +39,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         r.dual_inf,
         r.compl
     );
-    let policy = Policy::for_plan(
-        problem.model().dynamics(),
-        &plan,
-        &Matrix3::identity(),
-        &(Matrix2::identity() * paper_car::CONTROL_WEIGHT),
-    )?;
+    let policy = paper_car::policy(&problem, &plan)?;
     println!(
         "{:>3} {:>8} {:>8} {:>8} {:>8} {:>8} {:>10}",
         "t", "px", "py", "theta", "v", "omega", "|L_t|"

@@ -6,7 +6,6 @@
 //! `eps^2 ln P(exit)`.
 //!
 //! `cargo run --release --example separation [runs] [delta]`
-use nalgebra::{Matrix2, Matrix3};
 use tlqg::paper_car;
 use tlqg::solve::{McSettings, Settings, SimSettings, separation};
 
@@ -22,13 +21,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .transpose()?
         .unwrap_or(0.1);
     let eps = [1.0, 0.5, 0.25, 0.125];
+    let (wx, wu) = paper_car::policy_weights();
     let rows = separation(
         |e| paper_car::problem(e, 40),
         &eps,
-        (
-            &Matrix3::identity(),
-            &(Matrix2::identity() * paper_car::CONTROL_WEIGHT),
-        ),
+        (&wx, &wu),
         &Settings {
             max_iter: 300,
             ..Settings::default()

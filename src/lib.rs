@@ -55,20 +55,7 @@ pub mod paper_car {
 
     /// Problem 2 for paper-car at noise scale `eps` and horizon `k` (with
     /// `dt = 4 / k` unless `k = 40`, as in the K sweep).
-    pub fn problem(
-        eps: f64,
-        k: usize,
-    ) -> Result<
-        tlqg_solve::Problem<
-            Unicycle,
-            RangeBearing,
-            tlqg_model::CostSum<tlqg_model::BuiltinCost<2>>,
-            tlqg_solve::NoConstraints,
-            3,
-            2,
-        >,
-        tlqg_solve::SolveError,
-    > {
+    pub fn problem(eps: f64, k: usize) -> Result<PaperCar, tlqg_solve::SolveError> {
         let dt = 4.0 / k as f64;
         let model = BeliefModel::new(
             Unicycle { dt },
@@ -85,6 +72,33 @@ pub mod paper_car {
         .control_radius(CONTROL_RADIUS)
         .keep_out(KEEP_OUT.0, KEEP_OUT.1)
         .build()
+    }
+
+    /// The paper-car problem type.
+    pub type PaperCar = tlqg_solve::Problem<
+        Unicycle,
+        RangeBearing,
+        tlqg_model::CostSum<tlqg_model::BuiltinCost<2>>,
+        tlqg_solve::NoConstraints,
+        3,
+        2,
+    >;
+
+    /// problem.md's feedback weights: `W_x = I`, `W_u = 0.02 I`.
+    pub fn policy_weights() -> (nalgebra::Matrix3<f64>, nalgebra::Matrix2<f64>) {
+        (
+            nalgebra::Matrix3::identity(),
+            nalgebra::Matrix2::identity() * CONTROL_WEIGHT,
+        )
+    }
+
+    /// The LQR policy around a plan of `problem`, with [`policy_weights`].
+    pub fn policy(
+        problem: &PaperCar,
+        plan: &tlqg_solve::Plan<3, 2>,
+    ) -> Result<tlqg_solve::Policy<3, 2>, tlqg_solve::SolveError> {
+        let (wx, wu) = policy_weights();
+        tlqg_solve::Policy::for_plan(problem.model().dynamics(), plan, &wx, &wu)
     }
 
     /// Unicycle, range-bearing sensor and noise at scale `eps`.

@@ -1,6 +1,6 @@
 //! Execution: EKF, closed loop, replanning, Monte Carlo.
 
-use nalgebra::{DMatrix, DVector, Matrix2, Matrix3, SVector, Vector2, Vector3};
+use nalgebra::{DMatrix, DVector, SVector, Vector2, Vector3};
 use tlqg::model::{BeliefModel, DoubleIntegrator, LinearSensor, Noise};
 use tlqg::paper_car;
 use tlqg::solve::{
@@ -12,13 +12,7 @@ fn planned(eps: f64) -> (Plan<3, 2>, Policy<3, 2>) {
     let problem = paper_car::problem(eps, 40).unwrap();
     let plan = solve(&problem, &Settings::default()).unwrap();
     assert!(plan.status.is_converged());
-    let policy = Policy::for_plan(
-        problem.model().dynamics(),
-        &plan,
-        &Matrix3::identity(),
-        &(Matrix2::identity() * 0.02),
-    )
-    .unwrap();
+    let policy = paper_car::policy(&problem, &plan).unwrap();
     (plan, policy)
 }
 
@@ -89,13 +83,7 @@ fn angle_wrapping() {
 fn seeded_runs_are_reproducible_across_thread_counts() {
     let problem = paper_car::problem(1.0, 40).unwrap();
     let plan = solve(&problem, &Settings::default()).unwrap();
-    let policy = Policy::for_plan(
-        problem.model().dynamics(),
-        &plan,
-        &Matrix3::identity(),
-        &(Matrix2::identity() * 0.02),
-    )
-    .unwrap();
+    let policy = paper_car::policy(&problem, &plan).unwrap();
     let a = simulate(&problem, &plan, &policy, &SimSettings::default(), 42).unwrap();
     let b = simulate(&problem, &plan, &policy, &SimSettings::default(), 42).unwrap();
     let c = simulate(&problem, &plan, &policy, &SimSettings::default(), 43).unwrap();
@@ -125,13 +113,7 @@ fn seeded_runs_are_reproducible_across_thread_counts() {
 fn closed_loop_paper_car_tracks_the_plan_to_the_goal() {
     let problem = paper_car::problem(0.25, 40).unwrap();
     let plan = solve(&problem, &Settings::default()).unwrap();
-    let policy = Policy::for_plan(
-        problem.model().dynamics(),
-        &plan,
-        &Matrix3::identity(),
-        &(Matrix2::identity() * 0.02),
-    )
-    .unwrap();
+    let policy = paper_car::policy(&problem, &plan).unwrap();
     let st = monte_carlo(
         &problem,
         &plan,
@@ -239,13 +221,7 @@ fn a_kick_triggers_a_replan_and_the_run_still_reaches_the_goal() {
 fn bad_execution_input_is_an_error() {
     let problem = paper_car::problem(1.0, 40).unwrap();
     let plan = solve(&problem, &Settings::default()).unwrap();
-    let policy = Policy::for_plan(
-        problem.model().dynamics(),
-        &plan,
-        &Matrix3::identity(),
-        &(Matrix2::identity() * 0.02),
-    )
-    .unwrap();
+    let policy = paper_car::policy(&problem, &plan).unwrap();
     let err = monte_carlo(
         &problem,
         &plan,
@@ -296,10 +272,11 @@ fn bad_execution_input_is_an_error() {
 /// 0.25, 0.125 at 20 000 runs), and leaving a tube gets rarer.
 #[test]
 fn separation_trend_at_small_n() {
+    let (wx, wu) = paper_car::policy_weights();
     let rows = tlqg::solve::separation(
         |e| paper_car::problem(e, 40),
         &[1.0, 0.25],
-        (&Matrix3::identity(), &(Matrix2::identity() * 0.02)),
+        (&wx, &wu),
         &Settings::default(),
         &McSettings {
             runs: 500,
