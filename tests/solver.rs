@@ -360,3 +360,16 @@ fn bad_settings_are_rejected() {
     assert_eq!(err.to_string(), "horizon is 0 (it must be at least 1)");
     let _ = SMatrix::<f64, 2, 2>::identity();
 }
+
+/// Noise scales far from the paper's: the solve still converges (small eps
+/// once stalled when a convexifying term outlived its constraint's activity).
+#[test]
+fn converges_across_noise_scales() {
+    for eps in [0.01, 0.1, 2.0] {
+        let problem = paper_car::problem(eps, 40).unwrap();
+        let plan = solve(&problem, &Settings::default()).unwrap();
+        assert_eq!(plan.status, Status::Converged, "eps = {eps}: {}", plan.status);
+        assert!(plan.residuals.primal_inf <= 1e-6, "eps = {eps}");
+        assert!((rederive(&problem, &plan) - plan.objective).abs() < 1e-9);
+    }
+}

@@ -148,21 +148,25 @@ pub(crate) struct Sqp<'a, M, S, C, G, const NX: usize, const NU: usize> {
     pub(crate) history: Vec<IterationRecord>,
 }
 
-/// A convexifying term added to a subproblem (see `Sqp::augment`).
+/// A convexifying term added to a subproblem (see `Sqp::augment`). Its
+/// entries are `(column, window index in stage t's window, value)`.
+#[derive(Clone, Debug)]
 pub(crate) enum Aug {
-    /// `rho/2 (g + a^T d)^2` for the non-negative row `row`; `a` as `(column, value)`.
+    /// `rho/2 (g + a^T d)^2` for the non-negative row `row`.
     Row {
         row: usize,
+        t: usize,
         rho: f64,
         g: f64,
-        a: Vec<(usize, f64)>,
+        a: Vec<(usize, usize, f64)>,
     },
-    /// `kappa/2 (|v + dv|^2 - r^2)` for the cone starting at `row`; `v` as `(column, value)`.
+    /// `kappa/2 (|v + dv|^2 - r^2)` for the cone starting at `row`.
     Ball {
         row: usize,
+        t: usize,
         kappa: f64,
         radius: f64,
-        v: Vec<(usize, f64)>,
+        v: Vec<(usize, usize, f64)>,
     },
 }
 
@@ -565,126 +569,101 @@ where
         Ok(windows)
     }
 
-    /// Convexifying terms that leave the subproblem's solution unchanged:
-    /// for every active linearised inequality `g + a^T d <= 0`, the square
-    /// `rho/2 (g + a^T d)^2` (zero, with zero gradient, wherever it stays
-    /// active); for every active ball `|v + dv| <= r` with cone dual `z0`,
-    /// `kappa/2 (|v + dv|^2 - r^2)` with `kappa = 0.9 z0 / r` (zero on the
-    /// sphere, its gradient normal to it, so only the cone's dual moves).
-    /// Adds the curvature to the windows and returns the linear terms.
-    pub(crate) fn augment(&self, windows: &mut [DMatrix<f64>]) -> (Vec<f64>, Vec<Aug>) {
+    /// Convexifying terms that leave the subproblem's solution unchanged
+    /// as long as their constraints stay active: for every active linearised
+    /// inequality `g + a^T d <= 0`, the square `rho/2 (g + a^T d)^2` (zero,
+    /// with zero gradient, while active); for every active ball
+    /// `|v + dv| <= r` with cone dual `z0`, `kappa/2 (|v + dv|^2 - r^2)` with
+    /// `kappa = 0.9 z0 / r` (zero on the sphere, its gradient normal to it,
+    /// so only the cone's dual moves). Active: a positive multiplier and
+    /// (nearly) binding at the iterate.
+    pub(crate) fn augmentation(&self, windows: &[DMatrix<f64>]) -> Vec<Aug> {
         let l = &self.lay;
         let m = l.m;
-        let mut lin = vec![0.0; l.n];
         let mut augs = Vec::new();
         let xo = NX + m + NU; // window offset of x_t
         let uo = NX + m; // window offset of u_{t-1}
-        // Active: a positive multiplier and (nearly) binding at the iterate.
         let active = |z: f64| z > 1e-10 * self.penalty.max(1.0);
         const NEAR: f64 = 1e-2;
         for t in 1..=l.k {
             let c = &self.stages[t - 1];
-            let hw = &mut windows[t - 1];
-            let rho = 10.0 * (1.0 + hw.amax());
+            let rho = 10.0 * (1.0 + windows[t - 1].amax());
             for j in 0..l.nk {
                 let g = c.oval[1 + j];
-                if !active(self.y[l.keep_row(t, j)]) || g < -NEAR {
-                    continue;
-                }
-                for a in 0..NX {
-                    for b2 in 0..NX {
-                        hw[(xo + a, xo + b2)] += rho * c.ojac[(1 + j, a)] * c.ojac[(1 + j, b2)];
-                    }
-                    lin[l.col_x(t) + a] += rho * g * c.ojac[(1 + j, a)];
-                }
-                let a: Vec<(usize, f64)> = (0..NX)
-                    .map(|a| (l.col_x(t) + a, c.ojac[(1 + j, a)]))
-                    .collect();
-                augs.push(Aug::Row {
-                    row: l.keep_row(t, j),
-                    rho,
-                    g,
-                    a,
-                });
-            }
-            for i in 0..l.ng {
-                let row = 1 + l.nk + i;
-                let g = c.oval[row];
-                if !active(self.y[l.user_row(t, i)]) || g < -NEAR {
-                    continue;
-                }
-                // v = [x_t, P_t, u_{t-1}]; the user constraint uses x_t and u_{t-1}.
-                let idx: Vec<(usize, usize, usize)> = (0..NX)
-                    .map(|a| (a, xo + a, l.col_x(t) + a))
-                    .chain((0..NU).map(|a| (NX + m + a, uo + a, l.col_u(t) + a)))
-                    .collect();
-                for &(va, wa, ga) in &idx {
-                    for &(vb, wb, _) in &idx {
-                        hw[(wa, wb)] += rho * c.ojac[(row, va)] * c.ojac[(row, vb)];
-                    }
-                    lin[ga] += rho * g * c.ojac[(row, va)];
-                }
-                let a: Vec<(usize, f64)> = idx
-                    .iter()
-                    .map(|&(va, _, ga)| (ga, c.ojac[(row, va)]))
-                    .collect();
-                augs.push(Aug::Row {
-                    row: l.user_row(t, i),
-                    rho,
-                    g,
-                    a,
-                });
-            }
-            for (idx, &(i, upper, bound)) in l.bx.iter().enumerate() {
-                let g = if upper {
-                    self.it.x[t][i] - bound
-                } else {
-                    bound - self.it.x[t][i]
-                };
-                if active(self.y[l.bx_row(t, idx)]) && g >= -NEAR {
-                    let a = if upper { 1.0 } else { -1.0 };
-                    hw[(xo + i, xo + i)] += rho;
-                    lin[l.col_x(t) + i] += rho * g * a;
+                if active(self.y[l.keep_row(t, j)]) && g >= -NEAR {
+                    let a = (0..NX)
+                        .map(|i| (l.col_x(t) + i, xo + i, c.ojac[(1 + j, i)]))
+                        .collect();
                     augs.push(Aug::Row {
-                        row: l.bx_row(t, idx),
+                        row: l.keep_row(t, j),
+                        t,
                         rho,
                         g,
-                        a: vec![(l.col_x(t) + i, a)],
+                        a,
+                    });
+                }
+            }
+            for i in 0..l.ng {
+                let r = 1 + l.nk + i;
+                let g = c.oval[r];
+                if active(self.y[l.user_row(t, i)]) && g >= -NEAR {
+                    // v = [x_t, P_t, u_{t-1}]; user constraints use x_t and u_{t-1}.
+                    let a = (0..NX)
+                        .map(|j| (l.col_x(t) + j, xo + j, c.ojac[(r, j)]))
+                        .chain((0..NU).map(|j| (l.col_u(t) + j, uo + j, c.ojac[(r, NX + m + j)])))
+                        .collect();
+                    augs.push(Aug::Row {
+                        row: l.user_row(t, i),
+                        t,
+                        rho,
+                        g,
+                        a,
+                    });
+                }
+            }
+            for (idx, &(i, upper, bound)) in l.bx.iter().enumerate() {
+                let (g, s) = if upper {
+                    (self.it.x[t][i] - bound, 1.0)
+                } else {
+                    (bound - self.it.x[t][i], -1.0)
+                };
+                if active(self.y[l.bx_row(t, idx)]) && g >= -NEAR {
+                    augs.push(Aug::Row {
+                        row: l.bx_row(t, idx),
+                        t,
+                        rho,
+                        g,
+                        a: vec![(l.col_x(t) + i, xo + i, s)],
                     });
                 }
             }
             for (idx, &(i, upper, bound)) in l.bu.iter().enumerate() {
-                let g = if upper {
-                    self.it.u[t - 1][i] - bound
+                let u = self.it.u[t - 1][i];
+                let (g, s) = if upper {
+                    (u - bound, 1.0)
                 } else {
-                    bound - self.it.u[t - 1][i]
+                    (bound - u, -1.0)
                 };
                 if active(self.y[l.bu_row(t, idx)]) && g >= -NEAR {
-                    let a = if upper { 1.0 } else { -1.0 };
-                    hw[(uo + i, uo + i)] += rho;
-                    lin[l.col_u(t) + i] += rho * g * a;
                     augs.push(Aug::Row {
                         row: l.bu_row(t, idx),
+                        t,
                         rho,
                         g,
-                        a: vec![(l.col_u(t) + i, a)],
+                        a: vec![(l.col_u(t) + i, uo + i, s)],
                     });
                 }
             }
             if let (true, Some(r)) = (l.has_ctrl, self.prob.control_radius) {
                 let z0 = self.y[l.ctrl_row(t)];
                 if active(z0) && self.it.u[t - 1].norm() >= r * (1.0 - NEAR) {
-                    let kappa = 0.9 * z0 / r;
-                    for i in 0..NU {
-                        hw[(uo + i, uo + i)] += kappa;
-                        lin[l.col_u(t) + i] += kappa * self.it.u[t - 1][i];
-                    }
                     let v = (0..NU)
-                        .map(|i| (l.col_u(t) + i, self.it.u[t - 1][i]))
+                        .map(|i| (l.col_u(t) + i, uo + i, self.it.u[t - 1][i]))
                         .collect();
                     augs.push(Aug::Ball {
                         row: l.ctrl_row(t),
-                        kappa,
+                        t,
+                        kappa: 0.9 * z0 / r,
                         radius: r,
                         v,
                     });
@@ -693,25 +672,112 @@ where
         }
         if let Some(g) = &self.prob.goal {
             let z0 = self.y[l.goal_row()];
-            if active(z0) && (self.it.x[l.k] - g.center).norm() >= g.radius * (1.0 - NEAR) {
-                let kappa = 0.9 * z0 / g.radius;
-                let hw = &mut windows[l.k - 1];
-                for i in 0..NX {
-                    hw[(xo + i, xo + i)] += kappa;
-                    lin[l.col_x(l.k) + i] += kappa * (self.it.x[l.k][i] - g.center[i]);
-                }
+            let k = l.k;
+            if active(z0) && (self.it.x[k] - g.center).norm() >= g.radius * (1.0 - NEAR) {
                 let v = (0..NX)
-                    .map(|i| (l.col_x(l.k) + i, self.it.x[l.k][i] - g.center[i]))
+                    .map(|i| (l.col_x(k) + i, xo + i, self.it.x[k][i] - g.center[i]))
                     .collect();
                 augs.push(Aug::Ball {
                     row: l.goal_row(),
-                    kappa,
+                    t: k,
+                    kappa: 0.9 * z0 / g.radius,
                     radius: g.radius,
                     v,
                 });
             }
         }
-        (lin, augs)
+        augs
+    }
+
+    /// Adds the terms' curvature to the windows; returns their linear part.
+    pub(crate) fn apply_augmentation(
+        &self,
+        augs: &[Aug],
+        windows: &mut [DMatrix<f64>],
+    ) -> Vec<f64> {
+        let mut lin = vec![0.0; self.lay.n];
+        for aug in augs {
+            match aug {
+                Aug::Row { t, rho, g, a, .. } => {
+                    let hw = &mut windows[t - 1];
+                    for &(ci, wi, vi) in a {
+                        for &(_, wj, vj) in a {
+                            hw[(wi, wj)] += rho * vi * vj;
+                        }
+                        lin[ci] += rho * g * vi;
+                    }
+                }
+                Aug::Ball { t, kappa, v, .. } => {
+                    let hw = &mut windows[t - 1];
+                    for &(ci, wi, vi) in v {
+                        hw[(wi, wi)] += kappa;
+                        lin[ci] += kappa * vi;
+                    }
+                }
+            }
+        }
+        lin
+    }
+
+    /// Assembles and solves the subproblem at the current iterate, with or
+    /// without the convexifying augmentation (raising the shift `mu` until
+    /// the Riccati sweep succeeds).
+    fn subproblem(
+        &mut self,
+        windows: &[DMatrix<f64>],
+        a: &SparseColMat<usize, f64>,
+        augs: &[Aug],
+        backend: &mut dyn ConicBackend,
+    ) -> Result<crate::qp::QpSolution, Status> {
+        let te = Instant::now();
+        let mut windows = windows.to_vec();
+        let aug = self.apply_augmentation(augs, &mut windows);
+        let mut qcorr = vec![0.0; self.lay.n];
+        let blocks = loop {
+            let mut gains = std::mem::take(&mut self.gains);
+            let r = self.convexify(&windows, self.mu, &mut qcorr, &mut gains);
+            self.gains = gains;
+            if let Some(b) = r {
+                break b;
+            }
+            if self.mu >= 1e10 {
+                return Err(non_finite(
+                    "reduced Hessian (not positive definite for any regularisation)",
+                    0,
+                ));
+            }
+            self.mu = (self.mu * 10.0).max(1e-6);
+        };
+        let p = self.assemble_p(&blocks);
+        let qqp: Vec<f64> = (0..self.lay.n)
+            .map(|i| self.q[i] + qcorr[i] + aug[i])
+            .collect();
+        self.timings.evaluation += te.elapsed().as_secs_f64();
+        let tq = Instant::now();
+        let qp = ConicQp {
+            p: p.as_ref(),
+            q: &qqp,
+            a: a.as_ref(),
+            b: &self.b,
+            cones: &self.lay.cones,
+        };
+        let sol = backend.solve(&qp);
+        self.timings.subproblem += tq.elapsed().as_secs_f64();
+        Ok(sol)
+    }
+
+    /// Whether an augmented constraint is still active at the step `d`.
+    fn augmentation_holds(d: &[f64], aug: &Aug) -> bool {
+        match aug {
+            Aug::Row { g, a, .. } => g + a.iter().map(|&(c, _, v)| v * d[c]).sum::<f64>() > -1e-7,
+            Aug::Ball { radius, v, .. } => {
+                v.iter()
+                    .map(|&(c, _, vi)| (vi + d[c]).powi(2))
+                    .sum::<f64>()
+                    .sqrt()
+                    > radius - 1e-7
+            }
+        }
     }
 
     /// The subproblem's duals belong to the augmented objective; shift
@@ -719,8 +785,8 @@ where
     fn unaugment_duals(z: &mut [f64], d: &[f64], augs: &[Aug]) {
         for a in augs {
             match a {
-                Aug::Row { row, rho, g, a } => {
-                    let lin: f64 = g + a.iter().map(|&(c, v)| v * d[c]).sum::<f64>();
+                Aug::Row { row, rho, g, a, .. } => {
+                    let lin: f64 = g + a.iter().map(|&(c, _, v)| v * d[c]).sum::<f64>();
                     z[*row] = (z[*row] + rho * lin).max(0.0);
                 }
                 Aug::Ball {
@@ -728,9 +794,10 @@ where
                     kappa,
                     radius,
                     v,
+                    ..
                 } => {
                     z[*row] += kappa * radius;
-                    for (i, &(c, vi)) in v.iter().enumerate() {
+                    for (i, &(c, _, vi)) in v.iter().enumerate() {
                         z[row + 1 + i] -= kappa * (vi + d[c]);
                     }
                 }
@@ -1173,7 +1240,7 @@ where
                 self.push_record(rec, observer);
                 break;
             }
-            let mut windows = match self.eval_hessians() {
+            let windows = match self.eval_hessians() {
                 Ok(w) => w,
                 Err(s) => {
                     status = s;
@@ -1181,45 +1248,32 @@ where
                     break;
                 }
             };
-            let (aug, augs) = self.augment(&mut windows);
-            let mut qcorr = vec![0.0; self.lay.n];
-            let blocks = loop {
-                let mut gains = std::mem::take(&mut self.gains);
-                let r = self.convexify(&windows, self.mu, &mut qcorr, &mut gains);
-                self.gains = gains;
-                if let Some(b) = r {
-                    break Some(b);
+            self.timings.evaluation += te.elapsed().as_secs_f64();
+            // The augmentation leaves the subproblem's solution unchanged only
+            // if its constraints stay active; where the solution leaves one,
+            // solve again without it.
+            let mut augs = self.augmentation(&windows);
+            let mut solved = self.subproblem(&windows, &a, &augs, backend);
+            if let Ok(sol) = &solved {
+                let kept: Vec<Aug> = augs
+                    .iter()
+                    .filter(|g| Self::augmentation_holds(&sol.x, g))
+                    .cloned()
+                    .collect();
+                if kept.len() < augs.len() {
+                    augs = kept;
+                    solved = self.subproblem(&windows, &a, &augs, backend);
                 }
-                if self.mu >= 1e10 {
-                    break None;
+            }
+            let sol = match solved {
+                Ok(v) => v,
+                Err(s) => {
+                    status = s;
+                    self.push_record(rec, observer);
+                    break;
                 }
-                self.mu = (self.mu * 10.0).max(1e-6);
-            };
-            let Some(blocks) = blocks else {
-                status = non_finite(
-                    "reduced Hessian (not positive definite for any regularisation)",
-                    0,
-                );
-                self.push_record(rec, observer);
-                break;
             };
             rec.regularization = self.mu;
-            let p = self.assemble_p(&blocks);
-            let qqp: Vec<f64> = (0..self.lay.n)
-                .map(|i| self.q[i] + qcorr[i] + aug[i])
-                .collect();
-            self.timings.evaluation += te.elapsed().as_secs_f64();
-
-            let tq = Instant::now();
-            let qp = ConicQp {
-                p: p.as_ref(),
-                q: &qqp,
-                a: a.as_ref(),
-                b: &self.b,
-                cones: &self.lay.cones,
-            };
-            let sol = backend.solve(&qp);
-            self.timings.subproblem += tq.elapsed().as_secs_f64();
             rec.qp_iterations = sol.iterations;
             match &sol.status {
                 QpStatus::Solved | QpStatus::AlmostSolved => {}

@@ -256,7 +256,8 @@ fn convexification_is_exact_on_the_linearised_dynamics() {
     let a = s.assemble_a();
     s.multipliers(&a);
     let mut windows = s.eval_hessians().unwrap();
-    let (aug, _) = s.augment(&mut windows);
+    let augs = s.augmentation(&windows);
+    let aug = s.apply_augmentation(&augs, &mut windows);
     let exact_h = global_hessian(&s, &windows);
     let mut qcorr = vec![0.0; l.n];
     let mut gains = vec![DMatrix::zeros(2, 3 + sym_len(3)); l.k];
