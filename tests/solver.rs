@@ -368,7 +368,12 @@ fn converges_across_noise_scales() {
     for eps in [0.01, 0.1, 2.0] {
         let problem = paper_car::problem(eps, 40).unwrap();
         let plan = solve(&problem, &Settings::default()).unwrap();
-        assert_eq!(plan.status, Status::Converged, "eps = {eps}: {}", plan.status);
+        assert_eq!(
+            plan.status,
+            Status::Converged,
+            "eps = {eps}: {}",
+            plan.status
+        );
         assert!(plan.residuals.primal_inf <= 1e-6, "eps = {eps}");
         assert!((rederive(&problem, &plan) - plan.objective).abs() < 1e-9);
     }

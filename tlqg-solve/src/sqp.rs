@@ -127,6 +127,8 @@ pub(crate) struct Sqp<'a, M, S, C, G, const NX: usize, const NU: usize> {
     pub(crate) mu: f64,
     /// l1 norm of the dynamics gaps of the current iterate.
     pub(crate) gaps: f64,
+    /// Rows whose augmentation biased the last (rejected) step.
+    pub(crate) skip_aug: Vec<usize>,
     /// Trust-region radius on the controls, in units of `control_scale`.
     pub(crate) radius: f64,
     /// Per-component control scale: `r_u / sqrt(NU)`, else half the box
@@ -168,6 +170,15 @@ pub(crate) enum Aug {
         radius: f64,
         v: Vec<(usize, usize, f64)>,
     },
+}
+
+impl Aug {
+    /// The first row of the term's constraint.
+    fn row(&self) -> usize {
+        match self {
+            Aug::Row { row, .. } | Aug::Ball { row, .. } => *row,
+        }
+    }
 }
 
 /// Collects `(row, col)` pairs or values in one fixed order.
@@ -305,6 +316,7 @@ where
             mu: 0.0,
             gains: vec![DMatrix::zeros(NU, NX + sym_len(NX)); lay.k],
             gaps: 0.0,
+            skip_aug: Vec::new(),
             radius: set.trust_region_init,
             control_scale: control_scale(prob),
 
@@ -686,6 +698,7 @@ where
                 });
             }
         }
+        augs.retain(|g| !self.skip_aug.contains(&g.row()));
         augs
     }
 
@@ -1252,19 +1265,8 @@ where
             // The augmentation leaves the subproblem's solution unchanged only
             // if its constraints stay active; where the solution leaves one,
             // solve again without it.
-            let mut augs = self.augmentation(&windows);
-            let mut solved = self.subproblem(&windows, &a, &augs, backend);
-            if let Ok(sol) = &solved {
-                let kept: Vec<Aug> = augs
-                    .iter()
-                    .filter(|g| Self::augmentation_holds(&sol.x, g))
-                    .cloned()
-                    .collect();
-                if kept.len() < augs.len() {
-                    augs = kept;
-                    solved = self.subproblem(&windows, &a, &augs, backend);
-                }
-            }
+            let augs = self.augmentation(&windows);
+            let solved = self.subproblem(&windows, &a, &augs, backend);
             let sol = match solved {
                 Ok(v) => v,
                 Err(s) => {
@@ -1351,6 +1353,7 @@ where
             }
             match accepted {
                 Some((it, ms)) => {
+                    self.skip_aug.clear();
                     rec.step = alpha;
                     self.it = it;
                     self.meas = ms;
@@ -1369,6 +1372,18 @@ where
                     } else {
                         self.radius = (alpha * used).max(1e-8);
                     }
+                }
+                None if augs.iter().any(|g| !Self::augmentation_holds(&sol.x, g)) => {
+                    // The augmentation outlived some constraint's activity and
+                    // biased the step: try again from here without those terms.
+                    self.skip_aug = augs
+                        .iter()
+                        .filter(|g| !Self::augmentation_holds(&sol.x, g))
+                        .map(Aug::row)
+                        .collect();
+                    self.push_record(rec, observer);
+                    iters += 1;
+                    continue;
                 }
                 None => {
                     // No acceptable step: damp harder; while constraints are
