@@ -1373,7 +1373,9 @@ where
                         self.radius = (alpha * used).max(1e-8);
                     }
                 }
-                None if augs.iter().any(|g| !Self::augmentation_holds(&sol.x, g)) => {
+                None if self.skip_aug.is_empty()
+                    && augs.iter().any(|g| !Self::augmentation_holds(&sol.x, g)) =>
+                {
                     // The augmentation outlived some constraint's activity and
                     // biased the step: try again from here without those terms.
                     self.skip_aug = augs
