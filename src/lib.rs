@@ -19,6 +19,8 @@
 #[doc = include_str!("../README.md")]
 pub struct ReadmeDoctests;
 
+pub mod scenario;
+
 pub use tlqg_ad as ad;
 pub use tlqg_model as model;
 pub use tlqg_solve as solve;

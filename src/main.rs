@@ -1,0 +1,348 @@
+//! The `tlqg` command line: plan a scenario, simulate its closed loop.
+//!
+//! Exit codes: 0 success; 1 the solver did not converge (the outputs are
+//! still written, marked with the status); 2 bad input.
+
+use clap::{Parser, Subcommand};
+use serde_json::{Value, json};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use tlqg::scenario::{self, Built, Scenario, ScenarioError};
+use tlqg::solve::{
+    McSettings, Plan, Policy, ReplanRule, SimSettings, TablePrinter, monte_carlo, solve, solve_with,
+};
+use tlqg_model::Dynamics;
+
+#[derive(Parser)]
+#[command(name = "tlqg", version, about = "T-LQG belief-space planning")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Plan a scenario (default: the embedded paper-car) and write plan.json.
+    Plan {
+        /// Scenario file (TOML); the paper's scenario when omitted.
+        scenario: Option<PathBuf>,
+        /// Output directory.
+        #[arg(long, default_value = "out")]
+        out: PathBuf,
+        /// Print the solver's iteration table.
+        #[arg(long)]
+        verbose: bool,
+    },
+    /// Plan, then run a Monte Carlo of the closed loop and write stats.json.
+    Simulate {
+        /// Scenario file (TOML); the paper's scenario when omitted.
+        scenario: Option<PathBuf>,
+        /// Number of runs (default: the scenario's, else 1000).
+        #[arg(long)]
+        runs: Option<usize>,
+        /// Seed (default: the scenario's, else 1).
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Output directory.
+        #[arg(long, default_value = "out")]
+        out: PathBuf,
+    },
+}
+
+/// Why the command failed.
+#[derive(Debug, thiserror::Error)]
+enum CliError {
+    #[error("{0}")]
+    Scenario(#[from] ScenarioError),
+    #[error("cannot read {path}: {source}")]
+    Read {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("cannot write {path}: {source}")]
+    Write {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{0}")]
+    Solve(#[from] tlqg::solve::SolveError),
+    #[error("{0}")]
+    Exec(#[from] tlqg::solve::ExecError),
+    #[error("--runs must be at least 1")]
+    Runs,
+}
+
+impl CliError {
+    fn code(&self) -> u8 {
+        match self {
+            CliError::Scenario(_) | CliError::Read { .. } | CliError::Runs => 2,
+            CliError::Solve(tlqg::solve::SolveError::Guess { .. }) => 1,
+            CliError::Solve(_) => 2,
+            CliError::Write { .. } | CliError::Exec(_) => 1,
+        }
+    }
+}
+
+fn load(path: &Option<PathBuf>) -> Result<Scenario, CliError> {
+    match path {
+        None => Ok(scenario::parse(
+            scenario::PAPER_CAR,
+            "<embedded paper-car>",
+        )?),
+        Some(p) => {
+            let text = std::fs::read_to_string(p).map_err(|source| CliError::Read {
+                path: p.clone(),
+                source,
+            })?;
+            Ok(scenario::parse(&text, &p.display().to_string())?)
+        }
+    }
+}
+
+fn write(dir: &Path, name: &str, v: &Value) -> Result<PathBuf, CliError> {
+    std::fs::create_dir_all(dir).map_err(|source| CliError::Write {
+        path: dir.into(),
+        source,
+    })?;
+    let path = dir.join(name);
+    let text = serde_json::to_string_pretty(v).expect("JSON values serialise");
+    std::fs::write(&path, text).map_err(|source| CliError::Write {
+        path: path.clone(),
+        source,
+    })?;
+    Ok(path)
+}
+
+fn rows<const N: usize>(v: &[nalgebra::SVector<f64, N>]) -> Value {
+    json!(
+        v.iter()
+            .map(|x| x.iter().copied().collect::<Vec<_>>())
+            .collect::<Vec<_>>()
+    )
+}
+
+fn mats<const R: usize, const C: usize>(v: &[nalgebra::SMatrix<f64, R, C>]) -> Value {
+    json!(
+        v.iter()
+            .map(|m| (0..R)
+                .map(|i| (0..C).map(|j| m[(i, j)]).collect::<Vec<_>>())
+                .collect::<Vec<_>>())
+            .collect::<Vec<_>>()
+    )
+}
+
+/// Solves a scenario's problem, printing the table when `verbose`.
+fn plan_of<M, const NX: usize, const NU: usize>(
+    b: &Built<M, NX, NU>,
+    verbose: bool,
+) -> Result<Plan<NX, NU>, CliError>
+where
+    M: Dynamics<NX, NU> + Clone,
+{
+    if verbose {
+        Ok(solve_with(
+            &b.problem,
+            &b.solver,
+            tlqg::solve::InitialGuess::Default,
+            &mut TablePrinter::stderr(),
+            &mut tlqg::solve::ClarabelBackend::default(),
+        )?)
+    } else {
+        Ok(solve(&b.problem, &b.solver)?)
+    }
+}
+
+fn plan_json<M, const NX: usize, const NU: usize>(
+    b: &Built<M, NX, NU>,
+    plan: &Plan<NX, NU>,
+    policy: &Policy<NX, NU>,
+) -> Value
+where
+    M: Dynamics<NX, NU>,
+{
+    let r = &plan.residuals;
+    json!({
+        "scenario": b.name,
+        "model": b.problem.model().dynamics().name(),
+        "status": plan.status.to_string(),
+        "converged": plan.status.is_converged(),
+        "objective": plan.objective,
+        "iterations": plan.iterations,
+        "solve_time_s": plan.timings.total,
+        "states": rows(&plan.states),
+        "controls": rows(&plan.controls),
+        "covariances": mats(&plan.covariances),
+        "gains": mats(&policy.gains),
+        "residuals": {
+            "dynamics": r.dynamics,
+            "covariance": r.covariance,
+            "goal_margin": r.goal_margin,
+            "control_margin": r.control_margin,
+            "keep_out_margin": r.keep_out_margin,
+            "primal_inf": r.primal_inf,
+            "dual_inf": r.dual_inf,
+            "compl": r.compl,
+        },
+    })
+}
+
+fn summary<const NX: usize, const NU: usize>(name: &str, plan: &Plan<NX, NU>) {
+    let r = &plan.residuals;
+    println!(
+        "{name}: {} (objective {:.7}, {} iterations, {:.3} s)",
+        plan.status, plan.objective, plan.iterations, plan.timings.total
+    );
+    let keep = r
+        .keep_out_margin
+        .iter()
+        .flatten()
+        .copied()
+        .fold(f64::INFINITY, f64::min);
+    let ctrl = r
+        .control_margin
+        .iter()
+        .copied()
+        .fold(f64::INFINITY, f64::min);
+    println!(
+        "margins: goal {:.2e}, keep-out {}, control {:.2e}; KKT: primal {:.1e}, dual {:.1e}, complementarity {:.1e}",
+        r.goal_margin.unwrap_or(f64::NAN),
+        if keep.is_finite() {
+            format!("{keep:.2e}")
+        } else {
+            "none".into()
+        },
+        ctrl,
+        r.primal_inf,
+        r.dual_inf,
+        r.compl
+    );
+}
+
+fn cmd_plan<M, const NX: usize, const NU: usize>(
+    b: &Built<M, NX, NU>,
+    out: &Path,
+    verbose: bool,
+) -> Result<u8, CliError>
+where
+    M: Dynamics<NX, NU> + Clone,
+{
+    let plan = plan_of(b, verbose)?;
+    let policy = Policy::for_plan(
+        b.problem.model().dynamics(),
+        &plan,
+        &b.state_weight,
+        &b.control_weight,
+    )?;
+    let path = write(out, "plan.json", &plan_json(b, &plan, &policy))?;
+    summary(&b.name, &plan);
+    println!("wrote {}", path.display());
+    Ok(if plan.status.is_converged() { 0 } else { 1 })
+}
+
+fn cmd_simulate<M, const NX: usize, const NU: usize>(
+    b: &Built<M, NX, NU>,
+    runs: Option<usize>,
+    seed: Option<u64>,
+    out: &Path,
+) -> Result<u8, CliError>
+where
+    M: Dynamics<NX, NU> + Clone + Sync,
+{
+    let runs = runs.unwrap_or(b.runs);
+    if runs == 0 {
+        return Err(CliError::Runs);
+    }
+    let seed = seed.unwrap_or(b.seed);
+    let plan = plan_of(b, false)?;
+    summary(&b.name, &plan);
+    let policy = Policy::for_plan(
+        b.problem.model().dynamics(),
+        &plan,
+        &b.state_weight,
+        &b.control_weight,
+    )?;
+    let replan = b.replan_threshold.map(|m| ReplanRule {
+        mahalanobis: m,
+        max_replans: 5,
+        solver: b.solver.clone(),
+    });
+    let st = monte_carlo(
+        &b.problem,
+        &plan,
+        &policy,
+        &McSettings {
+            runs,
+            seed,
+            sim: SimSettings {
+                replan,
+                kicks: vec![],
+            },
+        },
+    )?;
+    let v = json!({
+        "scenario": b.name,
+        "plan_status": plan.status.to_string(),
+        "runs": st.runs,
+        "seed": seed,
+        "nominal_cost": st.nominal_cost,
+        "cost_mean": st.cost_mean,
+        "cost_std": st.cost_std,
+        "error_mean": st.error_mean,
+        "error_std": st.error_std,
+        "error_skewness": st.error_skewness,
+        "goal_rate": st.goal_rate,
+        "terminal_distance_mean": st.terminal_distance_mean,
+        "keep_out_rate": st.keep_out_rate,
+        "replans_mean": st.replans_mean,
+        "estimation_error": st.estimation_error,
+    });
+    let path = write(out, "stats.json", &v)?;
+    println!(
+        "{runs} runs: J^pi {:.5} +- {:.5} (J^p {:.5}), goal reached {:.1}%, keep-out entered {:.1}%, estimation error {:.4}",
+        st.cost_mean,
+        st.cost_std,
+        st.nominal_cost,
+        100.0 * st.goal_rate,
+        100.0 * st.keep_out_rate,
+        st.estimation_error
+    );
+    println!("wrote {}", path.display());
+    Ok(if plan.status.is_converged() { 0 } else { 1 })
+}
+
+fn run(cli: Cli) -> Result<u8, CliError> {
+    match cli.command {
+        Command::Plan {
+            scenario,
+            out,
+            verbose,
+        } => match load(&scenario)? {
+            Scenario::Unicycle(b) => cmd_plan(&b, &out, verbose),
+            Scenario::Bicycle(b) => cmd_plan(&b, &out, verbose),
+            Scenario::Point(b) => cmd_plan(&b, &out, verbose),
+            Scenario::DoubleIntegrator(b) => cmd_plan(&b, &out, verbose),
+        },
+        Command::Simulate {
+            scenario,
+            runs,
+            seed,
+            out,
+        } => match load(&scenario)? {
+            Scenario::Unicycle(b) => cmd_simulate(&b, runs, seed, &out),
+            Scenario::Bicycle(b) => cmd_simulate(&b, runs, seed, &out),
+            Scenario::Point(b) => cmd_simulate(&b, runs, seed, &out),
+            Scenario::DoubleIntegrator(b) => cmd_simulate(&b, runs, seed, &out),
+        },
+    }
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match run(cli) {
+        Ok(code) => ExitCode::from(code),
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::from(e.code())
+        }
+    }
+}

@@ -1,0 +1,607 @@
+//! Scenario files (TOML): parsing, validation with the field and its line,
+//! and the problems they describe.
+//!
+//! The format is documented field by field in `docs/scenario.md`; the
+//! paper's scenario ships as `scenarios/paper_car.toml` and is embedded as
+//! [`PAPER_CAR`].
+
+use nalgebra::{SMatrix, SVector};
+use serde::Deserialize;
+use std::ops::Range;
+use tlqg_model::{
+    Bicycle, BuiltinCost, Composite, CostSum, DoubleIntegrator, Dynamics, ModelError, Noise,
+    Observation, Point, PositionSensor, RangeBearing, Scalar, Unicycle,
+};
+use tlqg_solve::{NoConstraints, Problem, Settings, SolveError};
+
+/// The paper's scenario, as shipped in `scenarios/paper_car.toml`.
+pub const PAPER_CAR: &str = include_str!("../scenarios/paper_car.toml");
+
+/// A scenario file that cannot be used, with the field and the line.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{source_name}:{line}: {field}: {message}")]
+pub struct ScenarioError {
+    /// The file (or `<embedded paper-car>`).
+    pub source_name: String,
+    /// 1-based line of the offending item (0 if unknown).
+    pub line: usize,
+    /// The field, e.g. `noise.process_cov`.
+    pub field: String,
+    /// What is wrong.
+    pub message: String,
+}
+
+type S<T> = toml::Spanned<T>;
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct File {
+    name: Option<String>,
+    model: S<ModelSection>,
+    noise: S<NoiseSection>,
+    sensors: S<Vec<S<SensorSection>>>,
+    task: S<TaskSection>,
+    #[serde(default)]
+    keep_out: Vec<S<KeepOutSection>>,
+    policy: Option<S<PolicySection>>,
+    solver: Option<S<SolverSection>>,
+    simulation: Option<S<SimulationSection>>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ModelSection {
+    kind: S<String>,
+    dt: S<f64>,
+    wheelbase: Option<S<f64>>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct NoiseSection {
+    eps: S<f64>,
+    initial_cov: S<Vec<f64>>,
+    process_cov: S<Vec<f64>>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SensorSection {
+    kind: S<String>,
+    landmarks: Option<S<Vec<[f64; 2]>>>,
+    light: Option<S<[f64; 2]>>,
+    base_var: S<f64>,
+    var_per_dist2: S<f64>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct TaskSection {
+    start: S<Vec<f64>>,
+    goal: S<Vec<f64>>,
+    goal_radius: S<f64>,
+    horizon: S<i64>,
+    control_radius: S<f64>,
+    control_weight: S<Vec<f64>>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct KeepOutSection {
+    center: S<[f64; 2]>,
+    radius: S<f64>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PolicySection {
+    state_weight: S<Vec<f64>>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SolverSection {
+    max_iter: Option<S<i64>>,
+    max_time_s: Option<S<f64>>,
+    tol_primal: Option<S<f64>>,
+    tol_dual: Option<S<f64>>,
+    tol_compl: Option<S<f64>>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SimulationSection {
+    runs: Option<S<i64>>,
+    seed: Option<S<i64>>,
+    replan_threshold: Option<S<f64>>,
+}
+
+/// The built-in sensors a scenario can stack.
+#[derive(Clone, Debug, PartialEq)]
+pub enum ScenarioSensor {
+    /// `kind = "range_bearing"`.
+    RangeBearing(RangeBearing),
+    /// `kind = "position"`.
+    Position(PositionSensor),
+}
+
+impl<const NX: usize> Observation<NX> for ScenarioSensor {
+    fn nz(&self) -> usize {
+        match self {
+            Self::RangeBearing(s) => Observation::<NX>::nz(s),
+            Self::Position(s) => Observation::<NX>::nz(s),
+        }
+    }
+    fn measure<D: Scalar>(&self, i: usize, x: &SVector<D, NX>) -> D {
+        match self {
+            Self::RangeBearing(s) => s.measure(i, x),
+            Self::Position(s) => s.measure(i, x),
+        }
+    }
+    fn noise_var<D: Scalar>(&self, i: usize, x: &SVector<D, NX>) -> D {
+        match self {
+            Self::RangeBearing(s) => s.noise_var(i, x),
+            Self::Position(s) => s.noise_var(i, x),
+        }
+    }
+    fn is_angle(&self, i: usize) -> bool {
+        match self {
+            Self::RangeBearing(s) => Observation::<NX>::is_angle(s, i),
+            Self::Position(s) => Observation::<NX>::is_angle(s, i),
+        }
+    }
+    fn validate(&self) -> Result<(), ModelError> {
+        match self {
+            Self::RangeBearing(s) => Observation::<NX>::validate(s),
+            Self::Position(s) => Observation::<NX>::validate(s),
+        }
+    }
+}
+
+/// The problem type of a scenario with model `M`.
+pub type ScenarioProblem<M, const NX: usize, const NU: usize> =
+    Problem<M, Composite<ScenarioSensor>, CostSum<BuiltinCost<NU>>, NoConstraints, NX, NU>;
+
+/// A validated scenario, for one of the built-in model kinds.
+#[derive(Clone, Debug)]
+pub enum Scenario {
+    /// `kind = "unicycle"`.
+    Unicycle(Built<Unicycle, 3, 2>),
+    /// `kind = "bicycle"`.
+    Bicycle(Built<Bicycle, 4, 2>),
+    /// `kind = "point"`.
+    Point(Built<Point, 2, 2>),
+    /// `kind = "double_integrator"`.
+    DoubleIntegrator(Built<DoubleIntegrator, 4, 2>),
+}
+
+/// A scenario's problem and its execution settings.
+#[derive(Clone, Debug)]
+pub struct Built<M, const NX: usize, const NU: usize> {
+    /// The scenario's name.
+    pub name: String,
+    /// Problem 2.
+    pub problem: ScenarioProblem<M, NX, NU>,
+    /// `W_x` of the policy.
+    pub state_weight: SMatrix<f64, NX, NX>,
+    /// `W_u` of the objective and the policy.
+    pub control_weight: SMatrix<f64, NU, NU>,
+    /// Solver settings.
+    pub solver: Settings,
+    /// Monte Carlo runs (default 1000).
+    pub runs: usize,
+    /// Seed (default 1).
+    pub seed: u64,
+    /// Replanning threshold (Mahalanobis), if any.
+    pub replan_threshold: Option<f64>,
+}
+
+/// Parses and validates a scenario; `source_name` names it in errors.
+pub fn parse(text: &str, source_name: &str) -> Result<Scenario, ScenarioError> {
+    let cx = Cx {
+        text,
+        name: source_name,
+    };
+    let file: File = toml::from_str(text).map_err(|e| {
+        let line = e.span().map(|s| cx.line(&s)).unwrap_or(0);
+        let message = e.message().trim().to_string();
+        let field = field_of_message(&message).unwrap_or_else(|| key_on_line(text, line));
+        ScenarioError {
+            source_name: source_name.into(),
+            line,
+            field,
+            message,
+        }
+    })?;
+    let kind = file.model.get_ref().kind.get_ref().as_str();
+    match kind {
+        "unicycle" => {
+            let dt = positive(&cx, "model.dt", &file.model.get_ref().dt)?;
+            cx.no_field(
+                &file.model.get_ref().wheelbase,
+                "model.wheelbase",
+                "only bicycles have a wheelbase",
+            )?;
+            Ok(Scenario::Unicycle(build(
+                &cx,
+                &file,
+                Unicycle { dt },
+                Some(2),
+            )?))
+        }
+        "bicycle" => {
+            let m = file.model.get_ref();
+            let dt = positive(&cx, "model.dt", &m.dt)?;
+            let wheelbase = match &m.wheelbase {
+                Some(w) => positive(&cx, "model.wheelbase", w)?,
+                None => {
+                    return Err(cx.err(
+                        &file.model.span(),
+                        "model.wheelbase",
+                        "a bicycle needs a wheelbase",
+                    ));
+                }
+            };
+            Ok(Scenario::Bicycle(build(
+                &cx,
+                &file,
+                Bicycle { dt, wheelbase },
+                Some(2),
+            )?))
+        }
+        "point" => {
+            let dt = positive(&cx, "model.dt", &file.model.get_ref().dt)?;
+            cx.no_field(
+                &file.model.get_ref().wheelbase,
+                "model.wheelbase",
+                "only bicycles have a wheelbase",
+            )?;
+            Ok(Scenario::Point(build(&cx, &file, Point { dt }, None)?))
+        }
+        "double_integrator" => {
+            let dt = positive(&cx, "model.dt", &file.model.get_ref().dt)?;
+            cx.no_field(
+                &file.model.get_ref().wheelbase,
+                "model.wheelbase",
+                "only bicycles have a wheelbase",
+            )?;
+            Ok(Scenario::DoubleIntegrator(build(
+                &cx,
+                &file,
+                DoubleIntegrator { dt },
+                None,
+            )?))
+        }
+        other => Err(cx.err(
+            &file.model.get_ref().kind.span(),
+            "model.kind",
+            &format!(
+                "unknown model kind {other:?} (one of unicycle, bicycle, point, double_integrator)"
+            ),
+        )),
+    }
+}
+
+/// The field a serde message is about, where it says (`unknown field `x``, `missing field `x``).
+fn field_of_message(message: &str) -> Option<String> {
+    message.split('`').nth(1).map(str::to_string)
+}
+
+/// The key assigned on a 1-based line (`key = value`), else `"syntax"`.
+fn key_on_line(text: &str, line: usize) -> String {
+    text.lines()
+        .nth(line.saturating_sub(1))
+        .and_then(|l| l.split_once('='))
+        .map(|(k, _)| k.trim().to_string())
+        .filter(|k| !k.is_empty() && !k.starts_with('#'))
+        .unwrap_or_else(|| "syntax".into())
+}
+
+struct Cx<'a> {
+    text: &'a str,
+    name: &'a str,
+}
+
+impl Cx<'_> {
+    fn line(&self, span: &Range<usize>) -> usize {
+        let end = span.start.min(self.text.len());
+        self.text[..end].bytes().filter(|&b| b == b'\n').count() + 1
+    }
+    fn err(&self, span: &Range<usize>, field: &str, message: &str) -> ScenarioError {
+        ScenarioError {
+            source_name: self.name.into(),
+            line: self.line(span),
+            field: field.into(),
+            message: message.into(),
+        }
+    }
+    fn no_field<T>(&self, v: &Option<S<T>>, field: &str, why: &str) -> Result<(), ScenarioError> {
+        match v {
+            Some(s) => Err(self.err(&s.span(), field, why)),
+            None => Ok(()),
+        }
+    }
+}
+
+fn finite(cx: &Cx<'_>, field: &str, v: &S<f64>) -> Result<f64, ScenarioError> {
+    let x = *v.get_ref();
+    if x.is_finite() {
+        Ok(x)
+    } else {
+        Err(cx.err(&v.span(), field, &format!("{x} is not a finite number")))
+    }
+}
+
+fn positive(cx: &Cx<'_>, field: &str, v: &S<f64>) -> Result<f64, ScenarioError> {
+    let x = finite(cx, field, v)?;
+    if x > 0.0 {
+        Ok(x)
+    } else {
+        Err(cx.err(&v.span(), field, &format!("{x} must be positive")))
+    }
+}
+
+fn non_negative(cx: &Cx<'_>, field: &str, v: &S<f64>) -> Result<f64, ScenarioError> {
+    let x = finite(cx, field, v)?;
+    if x >= 0.0 {
+        Ok(x)
+    } else {
+        Err(cx.err(&v.span(), field, &format!("{x} must not be negative")))
+    }
+}
+
+/// A vector of length `N`, every entry finite (and positive if asked).
+fn vector<const N: usize>(
+    cx: &Cx<'_>,
+    field: &str,
+    v: &S<Vec<f64>>,
+    positive_entries: bool,
+    what: &str,
+) -> Result<SVector<f64, N>, ScenarioError> {
+    let xs = v.get_ref();
+    if xs.len() != N {
+        return Err(cx.err(
+            &v.span(),
+            field,
+            &format!("has {} entries but the {what} has {N}", xs.len()),
+        ));
+    }
+    for (i, &x) in xs.iter().enumerate() {
+        if !x.is_finite() {
+            return Err(cx.err(
+                &v.span(),
+                field,
+                &format!("entry {i} is {x}, not a finite number"),
+            ));
+        }
+        if positive_entries && x <= 0.0 {
+            return Err(cx.err(
+                &v.span(),
+                field,
+                &format!("entry {i} is {x} (variances and weights must be positive)"),
+            ));
+        }
+    }
+    Ok(SVector::from_column_slice(xs))
+}
+
+fn count(cx: &Cx<'_>, field: &str, v: &S<i64>, min: i64) -> Result<usize, ScenarioError> {
+    let x = *v.get_ref();
+    if x < min {
+        return Err(cx.err(&v.span(), field, &format!("{x} must be at least {min}")));
+    }
+    usize::try_from(x).map_err(|_| cx.err(&v.span(), field, "is too large"))
+}
+
+fn build<M, const NX: usize, const NU: usize>(
+    cx: &Cx<'_>,
+    f: &File,
+    dynamics: M,
+    heading: Option<usize>,
+) -> Result<Built<M, NX, NU>, ScenarioError>
+where
+    M: Dynamics<NX, NU> + Clone,
+{
+    let what_x = format!("{} state", dynamics.name());
+    let what_u = format!("{} control", dynamics.name());
+    let noise = f.noise.get_ref();
+    let eps = positive(cx, "noise.eps", &noise.eps)?;
+    let initial = vector::<NX>(cx, "noise.initial_cov", &noise.initial_cov, true, &what_x)?;
+    let process = vector::<NX>(cx, "noise.process_cov", &noise.process_cov, false, &what_x)?;
+    if let Some(i) = process.iter().position(|&v| v < 0.0) {
+        return Err(cx.err(
+            &noise.process_cov.span(),
+            "noise.process_cov",
+            &format!("entry {i} is negative"),
+        ));
+    }
+    let noise_model = Noise {
+        eps,
+        initial_cov: SMatrix::from_diagonal(&initial),
+        process_cov: SMatrix::from_diagonal(&process),
+    };
+    if f.sensors.get_ref().is_empty() {
+        return Err(cx.err(
+            &f.sensors.span(),
+            "sensors",
+            "at least one [[sensors]] is needed",
+        ));
+    }
+    let mut sensors = Vec::new();
+    for (j, s) in f.sensors.get_ref().iter().enumerate() {
+        let sec = s.get_ref();
+        let field = |x: &str| format!("sensors[{j}].{x}");
+        let base = positive(cx, &field("base_var"), &sec.base_var)?;
+        let per = non_negative(cx, &field("var_per_dist2"), &sec.var_per_dist2)?;
+        match sec.kind.get_ref().as_str() {
+            "range_bearing" => {
+                let Some(lm) = &sec.landmarks else {
+                    return Err(cx.err(
+                        &s.span(),
+                        &field("landmarks"),
+                        "a range_bearing sensor needs landmarks",
+                    ));
+                };
+                if lm.get_ref().is_empty() {
+                    return Err(cx.err(
+                        &lm.span(),
+                        &field("landmarks"),
+                        "no landmarks (give at least one)",
+                    ));
+                }
+                if lm.get_ref().iter().flatten().any(|v| !v.is_finite()) {
+                    return Err(cx.err(
+                        &lm.span(),
+                        &field("landmarks"),
+                        "a landmark coordinate is not finite",
+                    ));
+                }
+                cx.no_field(
+                    &sec.light,
+                    &field("light"),
+                    "only position sensors have a light",
+                )?;
+                let rb = RangeBearing::new(lm.get_ref().clone(), base, per).with_heading(heading);
+                sensors.push(ScenarioSensor::RangeBearing(rb));
+            }
+            "position" => {
+                let Some(light) = &sec.light else {
+                    return Err(cx.err(
+                        &s.span(),
+                        &field("light"),
+                        "a position sensor needs a light = [x, y]",
+                    ));
+                };
+                if light.get_ref().iter().any(|v| !v.is_finite()) {
+                    return Err(cx.err(
+                        &light.span(),
+                        &field("light"),
+                        "a coordinate is not finite",
+                    ));
+                }
+                cx.no_field(
+                    &sec.landmarks,
+                    &field("landmarks"),
+                    "only range_bearing sensors have landmarks",
+                )?;
+                sensors.push(ScenarioSensor::Position(PositionSensor::new(
+                    *light.get_ref(),
+                    base,
+                    per,
+                )));
+            }
+            other => {
+                return Err(cx.err(
+                    &sec.kind.span(),
+                    &field("kind"),
+                    &format!("unknown sensor kind {other:?} (one of range_bearing, position)"),
+                ));
+            }
+        }
+    }
+    let model = tlqg_model::BeliefModel::new(dynamics, Composite(sensors), noise_model)
+        .map_err(|e| cx.err(&f.model.span(), "model", &e.to_string()))?;
+
+    let task = f.task.get_ref();
+    let start = vector::<NX>(cx, "task.start", &task.start, false, &what_x)?;
+    let goal = vector::<NX>(cx, "task.goal", &task.goal, false, &what_x)?;
+    let goal_radius = positive(cx, "task.goal_radius", &task.goal_radius)?;
+    let horizon = count(cx, "task.horizon", &task.horizon, 1)?;
+    let control_radius = positive(cx, "task.control_radius", &task.control_radius)?;
+    let wu = vector::<NU>(
+        cx,
+        "task.control_weight",
+        &task.control_weight,
+        true,
+        &what_u,
+    )?;
+    let control_weight = SMatrix::from_diagonal(&wu);
+    let mut builder = Problem::builder(model, CostSum::paper(control_weight))
+        .horizon(horizon)
+        .start(start)
+        .goal(goal, goal_radius)
+        .control_radius(control_radius);
+    for (j, z) in f.keep_out.iter().enumerate() {
+        let zr = z.get_ref();
+        let r = positive(cx, &format!("keep_out[{j}].radius"), &zr.radius)?;
+        if zr.center.get_ref().iter().any(|v| !v.is_finite()) {
+            return Err(cx.err(
+                &zr.center.span(),
+                &format!("keep_out[{j}].center"),
+                "a coordinate is not finite",
+            ));
+        }
+        builder = builder.keep_out(*zr.center.get_ref(), r);
+    }
+    let problem = builder.build().map_err(|e| {
+        let (span, field) = match &e {
+            SolveError::GoalOutOfReach { .. } => (task.goal.span(), "task.goal"),
+            SolveError::StartInKeepOut { zone, .. } => (
+                f.keep_out
+                    .get(*zone)
+                    .map_or(task.start.span(), |z| z.span()),
+                "task.start",
+            ),
+            _ => (f.task.span(), "task"),
+        };
+        cx.err(&span, field, &e.to_string())
+    })?;
+
+    let state_weight = match &f.policy {
+        Some(p) => SMatrix::from_diagonal(&vector::<NX>(
+            cx,
+            "policy.state_weight",
+            &p.get_ref().state_weight,
+            false,
+            &what_x,
+        )?),
+        None => SMatrix::identity(),
+    };
+    if state_weight.iter().any(|&v| v < 0.0) {
+        let span = f.policy.as_ref().map_or(0..0, |p| p.span());
+        return Err(cx.err(&span, "policy.state_weight", "weights must not be negative"));
+    }
+    let mut solver = Settings::default();
+    if let Some(s) = &f.solver {
+        let s = s.get_ref();
+        if let Some(v) = &s.max_iter {
+            solver.max_iter = count(cx, "solver.max_iter", v, 1)?;
+        }
+        if let Some(v) = &s.max_time_s {
+            solver.max_time =
+                std::time::Duration::from_secs_f64(positive(cx, "solver.max_time_s", v)?);
+        }
+        if let Some(v) = &s.tol_primal {
+            solver.tol_primal = positive(cx, "solver.tol_primal", v)?;
+        }
+        if let Some(v) = &s.tol_dual {
+            solver.tol_dual = positive(cx, "solver.tol_dual", v)?;
+        }
+        if let Some(v) = &s.tol_compl {
+            solver.tol_compl = positive(cx, "solver.tol_compl", v)?;
+        }
+    }
+    let (mut runs, mut seed, mut replan_threshold) = (1000usize, 1u64, None);
+    if let Some(s) = &f.simulation {
+        let s = s.get_ref();
+        if let Some(v) = &s.runs {
+            runs = count(cx, "simulation.runs", v, 1)?;
+        }
+        if let Some(v) = &s.seed {
+            seed = count(cx, "simulation.seed", v, 0)? as u64;
+        }
+        if let Some(v) = &s.replan_threshold {
+            replan_threshold = Some(positive(cx, "simulation.replan_threshold", v)?);
+        }
+    }
+    Ok(Built {
+        name: f.name.clone().unwrap_or_else(|| "scenario".into()),
+        problem,
+        state_weight,
+        control_weight,
+        solver,
+        runs,
+        seed,
+        replan_threshold,
+    })
+}

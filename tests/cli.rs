@@ -1,0 +1,167 @@
+//! The `tlqg` command line end to end, and malformed scenario files.
+
+use std::process::Command;
+
+const PAPER: &str = include_str!("../scenarios/paper_car.toml");
+
+fn tlqg(args: &[&str]) -> (i32, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_tlqg"))
+        .args(args)
+        .output()
+        .expect("runs");
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+fn tmpdir(name: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("tlqg-cli-{}-{name}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+#[test]
+fn plan_the_embedded_and_the_shipped_paper_car() {
+    let dir = tmpdir("plan");
+    let out = dir.to_str().unwrap();
+    let (code, stdout, stderr) = tlqg(&["plan", "--out", out]);
+    assert_eq!(code, 0, "{stdout}{stderr}");
+    assert!(stdout.contains("converged (objective 2.18151"), "{stdout}");
+    let plan: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("plan.json")).unwrap()).unwrap();
+    assert_eq!(plan["status"], "converged");
+    assert!((plan["objective"].as_f64().unwrap() - 2.1815121).abs() < 1e-6);
+    assert_eq!(plan["states"].as_array().unwrap().len(), 41);
+    assert_eq!(plan["states"][0].as_array().unwrap().len(), 3);
+    assert_eq!(plan["controls"].as_array().unwrap().len(), 40);
+    assert_eq!(plan["covariances"].as_array().unwrap().len(), 41);
+    assert_eq!(plan["covariances"][5].as_array().unwrap().len(), 3);
+    assert_eq!(plan["gains"].as_array().unwrap().len(), 40);
+    assert_eq!(plan["gains"][0].as_array().unwrap().len(), 2);
+    assert!(plan["residuals"]["primal_inf"].as_f64().unwrap() <= 1e-6);
+    // The shipped file is the embedded one.
+    let (code, stdout2, _) = tlqg(&["plan", "scenarios/paper_car.toml", "--out", out]);
+    assert_eq!(code, 0);
+    assert_eq!(stdout.lines().nth(1), stdout2.lines().nth(1));
+}
+
+#[test]
+fn simulate_writes_statistics() {
+    let dir = tmpdir("sim");
+    let (code, stdout, stderr) = tlqg(&[
+        "simulate",
+        "--runs",
+        "200",
+        "--seed",
+        "9",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{stdout}{stderr}");
+    let st: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("stats.json")).unwrap()).unwrap();
+    assert_eq!(st["runs"], 200);
+    assert_eq!(st["seed"], 9);
+    assert!(st["cost_mean"].as_f64().unwrap() > st["nominal_cost"].as_f64().unwrap());
+    let (code, _, stderr) = tlqg(&["simulate", "--seed", "abc"]);
+    assert_eq!(code, 2);
+    assert!(stderr.contains("invalid value 'abc'"), "{stderr}");
+    let (code, _, stderr) = tlqg(&["simulate", "--runs", "0"]);
+    assert_eq!(code, 2, "{stderr}");
+}
+
+/// Each malformed file: exit code 2 and a message naming the problem.
+#[test]
+fn malformed_scenarios_are_rejected_with_the_field_and_line() {
+    let cases: &[(&str, &str, &str, &[&str])] = &[
+        ("syntax", "horizon = 40", "horizon = ", &[":23: horizon:"]),
+        (
+            "unknown field",
+            "horizon = 40",
+            "horizon = 40\nspeed = 3",
+            &["unknown field `speed`"],
+        ),
+        (
+            "wrong size",
+            "start = [2.0, -1.0, 0.0]",
+            "start = [2.0, -1.0]",
+            &["task.start", "has 2 entries", "unicycle state has 3"],
+        ),
+        (
+            "nan",
+            "dt = 0.1",
+            "dt = nan",
+            &[":6: model.dt", "not a finite number"],
+        ),
+        (
+            "negative variance",
+            "base_var = 0.01 ",
+            "base_var = -0.01 ",
+            &["sensors[0].base_var", "must be positive"],
+        ),
+        (
+            "horizon 0",
+            "horizon = 40",
+            "horizon = 0",
+            &["task.horizon", "at least 1"],
+        ),
+        (
+            "too far",
+            "goal = [3.0, 1.0, 0.0]",
+            "goal = [30.0, 1.0, 0.0]",
+            &["task.goal", "out of reach", "short by"],
+        ),
+        (
+            "start in zone",
+            "start = [2.0, -1.0, 0.0]",
+            "start = [2.4, 0.1, 0.0]",
+            &["inside keep-out zone 0"],
+        ),
+        (
+            "no landmarks",
+            "landmarks = [[1.2, 0.4], [4.0, 0.6]]",
+            "landmarks = []",
+            &["sensors[0].landmarks", "no landmarks"],
+        ),
+        (
+            "bad kind",
+            "kind = \"unicycle\"",
+            "kind = \"tank\"",
+            &["model.kind", "unknown model kind \"tank\""],
+        ),
+        (
+            "wrong type",
+            "horizon = 40",
+            "horizon = \"forty\"",
+            &[":23: horizon:", "invalid type"],
+        ),
+    ];
+    let dir = tmpdir("bad");
+    for (name, from, to, expect) in cases {
+        assert!(
+            PAPER.contains(from),
+            "{name}: fixture text {from:?} not found"
+        );
+        let path = dir.join(format!("{}.toml", name.replace(' ', "_")));
+        std::fs::write(&path, PAPER.replacen(from, to, 1)).unwrap();
+        let (code, stdout, stderr) = tlqg(&[
+            "plan",
+            path.to_str().unwrap(),
+            "--out",
+            dir.to_str().unwrap(),
+        ]);
+        assert_eq!(code, 2, "{name}: exit code {code}\n{stdout}{stderr}");
+        for e in *expect {
+            assert!(stderr.contains(e), "{name}: {e:?} not in {stderr:?}");
+        }
+        assert!(!stderr.contains("panicked"), "{name}: {stderr}");
+    }
+    let (code, _, stderr) = tlqg(&["plan", "does/not/exist.toml"]);
+    assert_eq!(code, 2);
+    assert!(
+        stderr.contains("cannot read does/not/exist.toml"),
+        "{stderr}"
+    );
+}
