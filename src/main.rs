@@ -33,6 +33,16 @@ enum Command {
         #[arg(long)]
         verbose: bool,
     },
+    /// Check every derivative of the scenario's models against finite differences.
+    Check {
+        /// Scenario file (TOML); the paper's scenario when omitted.
+        scenario: Option<PathBuf>,
+    },
+    /// Experiments on the planner.
+    Experiment {
+        #[command(subcommand)]
+        which: Experiment,
+    },
     /// Plan, then run a Monte Carlo of the closed loop and write stats.json.
     Simulate {
         /// Scenario file (TOML); the paper's scenario when omitted.
@@ -43,6 +53,25 @@ enum Command {
         /// Seed (default: the scenario's, else 1).
         #[arg(long)]
         seed: Option<u64>,
+        /// Output directory.
+        #[arg(long, default_value = "out")]
+        out: PathBuf,
+    },
+}
+
+#[derive(Subcommand)]
+enum Experiment {
+    /// The separation claim: sweep the noise scale (the scenario's eps times
+    /// 1, 1/2, 1/4, 1/8), plan and run a Monte Carlo at each, write separation.json.
+    Separation {
+        /// Scenario file (TOML); the paper's scenario when omitted.
+        scenario: Option<PathBuf>,
+        /// Runs per noise scale.
+        #[arg(long, default_value_t = 2000)]
+        runs: usize,
+        /// Tube radius for the large-deviation column.
+        #[arg(long, default_value_t = 0.1)]
+        delta: f64,
         /// Output directory.
         #[arg(long, default_value = "out")]
         out: PathBuf,
@@ -70,12 +99,14 @@ enum CliError {
     Exec(#[from] tlqg::solve::ExecError),
     #[error("--runs must be at least 1")]
     Runs,
+    #[error("--delta must be positive and finite")]
+    Delta,
 }
 
 impl CliError {
     fn code(&self) -> u8 {
         match self {
-            CliError::Scenario(_) | CliError::Read { .. } | CliError::Runs => 2,
+            CliError::Scenario(_) | CliError::Read { .. } | CliError::Runs | CliError::Delta => 2,
             CliError::Solve(tlqg::solve::SolveError::Guess { .. }) => 1,
             CliError::Solve(_) => 2,
             CliError::Write { .. } | CliError::Exec(_) => 1,
@@ -310,6 +341,145 @@ where
     Ok(if plan.status.is_converged() { 0 } else { 1 })
 }
 
+/// Finite-difference checks at the start and along the initial rollout.
+fn cmd_check<M, const NX: usize, const NU: usize>(b: &Built<M, NX, NU>) -> Result<u8, CliError>
+where
+    M: Dynamics<NX, NU> + Clone,
+{
+    use tlqg_model::check;
+    use tlqg_model::sym::{pack, sym_len};
+    let model = b.problem.model();
+    let k = b.problem.horizon();
+    // A probing trajectory: a gentle constant control from the start.
+    let u = nalgebra::SVector::<f64, NU>::from_element(
+        0.3 * b.problem.control_radius().unwrap_or(1.0) / (NU as f64).sqrt(),
+    );
+    let traj = model
+        .rollout(b.problem.start(), &vec![u; k])
+        .map_err(|e| CliError::Solve(e.into()))?;
+    let opts = tlqg_ad::FdOptions::default();
+    let mut worst: Vec<(String, f64)> = Vec::new();
+    let mut add = |s: check::CheckSummary| {
+        for c in s.0 {
+            let e = c
+                .report
+                .as_ref()
+                .map_or(f64::INFINITY, |r| r.max_scaled_err);
+            let name = c.what;
+            match worst.iter_mut().find(|(n, _)| *n == name) {
+                Some((_, w)) => *w = w.max(e),
+                None => worst.push((name, e)),
+            }
+        }
+    };
+    let m = sym_len(NX);
+    for t in (0..k).step_by((k / 8).max(1)) {
+        let (x, xn, p) = (traj.states[t], traj.states[t + 1], traj.posteriors[t]);
+        add(check::dynamics(model.dynamics(), &x, &u, &opts));
+        add(check::sensor(model.sensor(), &xn, &opts));
+        let mut w = vec![0.0; 2 * NX + NU + m];
+        w[..NX].copy_from_slice(x.as_slice());
+        w[NX..NX + NU].copy_from_slice(u.as_slice());
+        pack(&p, &mut w[NX + NU..NX + NU + m]);
+        w[NX + NU + m..].copy_from_slice(xn.as_slice());
+        add(check::covariance_step(model, &w, &opts));
+        let mut v = vec![0.0; NX + m + NU];
+        v[..NX].copy_from_slice(xn.as_slice());
+        pack(&traj.posteriors[t + 1], &mut v[NX..NX + m]);
+        v[NX + m..].copy_from_slice(u.as_slice());
+        add(check::stage_cost::<_, NX, NU>(
+            b.problem.cost(),
+            t + 1,
+            &v,
+            &opts,
+        ));
+    }
+    let tol = 1e-6;
+    println!(
+        "{:<60} {:>12}",
+        "derivative (worst over 8 points of a probe rollout)", "scaled error"
+    );
+    for (name, e) in &worst {
+        println!(
+            "{name:<60} {e:>12.2e}{}",
+            if *e > tol { "  FAIL" } else { "" }
+        );
+    }
+    let ok = worst.iter().all(|(_, e)| *e <= tol);
+    println!(
+        "{}",
+        if ok {
+            "all derivatives agree with finite differences to 1e-6"
+        } else {
+            "some derivatives disagree"
+        }
+    );
+    Ok(if ok { 0 } else { 1 })
+}
+
+fn cmd_separation<M, const NX: usize, const NU: usize>(
+    b: &Built<M, NX, NU>,
+    runs: usize,
+    delta: f64,
+    out: &Path,
+) -> Result<u8, CliError>
+where
+    M: Dynamics<NX, NU> + Clone + Sync,
+{
+    if runs == 0 {
+        return Err(CliError::Runs);
+    }
+    if !(delta.is_finite() && delta > 0.0) {
+        return Err(CliError::Delta);
+    }
+    let e0 = b.problem.model().noise().eps;
+    let eps: Vec<f64> = [1.0, 0.5, 0.25, 0.125].iter().map(|f| f * e0).collect();
+    let rows = tlqg::solve::separation(
+        |e| b.problem.with_model(b.problem.model().with_eps(e)?),
+        &eps,
+        (&b.state_weight, &b.control_weight),
+        &b.solver,
+        &McSettings {
+            runs,
+            seed: b.seed,
+            sim: SimSettings::default(),
+        },
+        delta,
+    )?;
+    println!(
+        "| eps | J^p | mean(J^pi - J^p) | std | |mean|/std | skewness | goal rate | P(exit) | eps^2 ln P |"
+    );
+    println!("|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
+    let mut table = Vec::new();
+    for r in &rows {
+        let s = &r.stats;
+        println!(
+            "| {} | {:.5} | {:.5} | {:.5} | {:.3} | {:.3} | {:.3} | {:.4} | {:.4} |",
+            r.eps,
+            s.nominal_cost,
+            s.error_mean,
+            s.error_std,
+            r.ratio,
+            s.error_skewness,
+            s.goal_rate,
+            r.tube_exit,
+            r.scaled_log_exit
+        );
+        table.push(json!({
+            "eps": r.eps, "nominal_cost": s.nominal_cost, "error_mean": s.error_mean, "error_std": s.error_std,
+            "ratio": r.ratio, "skewness": s.error_skewness, "goal_rate": s.goal_rate, "tube_exit": r.tube_exit,
+            "scaled_log_exit": if r.scaled_log_exit.is_finite() { json!(r.scaled_log_exit) } else { Value::Null },
+        }));
+    }
+    let path = write(
+        out,
+        "separation.json",
+        &json!({ "scenario": b.name, "runs": runs, "delta": delta, "rows": table }),
+    )?;
+    println!("wrote {}", path.display());
+    Ok(0)
+}
+
 fn run(cli: Cli) -> Result<u8, CliError> {
     match cli.command {
         Command::Plan {
@@ -321,6 +491,26 @@ fn run(cli: Cli) -> Result<u8, CliError> {
             Scenario::Bicycle(b) => cmd_plan(&b, &out, verbose),
             Scenario::Point(b) => cmd_plan(&b, &out, verbose),
             Scenario::DoubleIntegrator(b) => cmd_plan(&b, &out, verbose),
+        },
+        Command::Check { scenario } => match load(&scenario)? {
+            Scenario::Unicycle(b) => cmd_check(&b),
+            Scenario::Bicycle(b) => cmd_check(&b),
+            Scenario::Point(b) => cmd_check(&b),
+            Scenario::DoubleIntegrator(b) => cmd_check(&b),
+        },
+        Command::Experiment {
+            which:
+                Experiment::Separation {
+                    scenario,
+                    runs,
+                    delta,
+                    out,
+                },
+        } => match load(&scenario)? {
+            Scenario::Unicycle(b) => cmd_separation(&b, runs, delta, &out),
+            Scenario::Bicycle(b) => cmd_separation(&b, runs, delta, &out),
+            Scenario::Point(b) => cmd_separation(&b, runs, delta, &out),
+            Scenario::DoubleIntegrator(b) => cmd_separation(&b, runs, delta, &out),
         },
         Command::Simulate {
             scenario,

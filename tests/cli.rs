@@ -165,3 +165,32 @@ fn malformed_scenarios_are_rejected_with_the_field_and_line() {
         "{stderr}"
     );
 }
+
+#[test]
+fn check_and_the_separation_experiment() {
+    let (code, stdout, stderr) = tlqg(&["check"]);
+    assert_eq!(code, 0, "{stdout}{stderr}");
+    assert!(
+        stdout.contains("covariance step: second derivatives"),
+        "{stdout}"
+    );
+    assert!(stdout.contains("all derivatives agree"), "{stdout}");
+    let dir = tmpdir("sep");
+    let (code, stdout, stderr) = tlqg(&[
+        "experiment",
+        "separation",
+        "--runs",
+        "200",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{stdout}{stderr}");
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("separation.json")).unwrap())
+            .unwrap();
+    let rows = v["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 4);
+    assert!(rows[3]["ratio"].as_f64().unwrap() < rows[0]["ratio"].as_f64().unwrap());
+    let (code, _, _) = tlqg(&["experiment", "separation", "--delta", "-1"]);
+    assert_eq!(code, 2);
+}
