@@ -19,6 +19,7 @@
 #[doc = include_str!("../README.md")]
 pub struct ReadmeDoctests;
 
+pub mod plot;
 pub mod scenario;
 
 pub use tlqg_ad as ad;

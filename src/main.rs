@@ -217,6 +217,59 @@ where
     })
 }
 
+/// The plane of a scenario: landmarks, lights, keep-out zones, goal, start.
+fn scene_of<M, const NX: usize, const NU: usize>(
+    b: &Built<M, NX, NU>,
+) -> (tlqg::plot::Scene, (usize, usize))
+where
+    M: Dynamics<NX, NU>,
+{
+    let (ix, iy) = b.problem.position_indices().unwrap_or((0, 1.min(NX - 1)));
+    let mut scene = tlqg::plot::Scene {
+        start: [b.problem.start()[ix], b.problem.start()[iy]],
+        keep_out: b
+            .problem
+            .keep_out()
+            .iter()
+            .map(|z| (z.center, z.radius))
+            .collect(),
+        goal: b
+            .problem
+            .goal()
+            .map(|g| ([g.center[ix], g.center[iy]], g.radius)),
+        ..Default::default()
+    };
+    for sensor in &b.problem.model().sensor().0 {
+        match sensor {
+            scenario::ScenarioSensor::RangeBearing(rb) => {
+                scene.landmarks.extend(
+                    rb.landmarks
+                        .iter()
+                        .map(|l| (*l, rb.base_var, rb.var_per_dist2)),
+                );
+            }
+            scenario::ScenarioSensor::Position(ps) => {
+                scene.lights.push((ps.light, ps.base_var, ps.var_per_dist2))
+            }
+        }
+    }
+    (scene, (ix, iy))
+}
+
+fn xy<const NX: usize>(
+    v: &[nalgebra::SVector<f64, NX>],
+    (ix, iy): (usize, usize),
+) -> Vec<(f64, f64)> {
+    v.iter().map(|x| (x[ix], x[iy])).collect()
+}
+
+fn plot_err(e: tlqg::plot::PlotError) -> CliError {
+    CliError::Write {
+        path: e.path.clone().into(),
+        source: std::io::Error::other(e.message),
+    }
+}
+
 fn summary<const NX: usize, const NU: usize>(name: &str, plan: &Plan<NX, NU>) {
     let r = &plan.residuals;
     println!(
@@ -265,8 +318,36 @@ where
         &b.control_weight,
     )?;
     let path = write(out, "plan.json", &plan_json(b, &plan, &policy))?;
+    let (scene, idx) = scene_of(b);
+    let (ix, iy) = idx;
+    let cov: Vec<[f64; 3]> = plan
+        .covariances
+        .iter()
+        .map(|p| [p[(ix, ix)], p[(ix, iy)], p[(iy, iy)]])
+        .collect();
+    let title = format!(
+        "{}: plan, J = {:.5} ({})",
+        b.name, plan.objective, plan.status
+    );
+    tlqg::plot::plan_svg(
+        &out.join("plan.svg"),
+        &title,
+        &scene,
+        &xy(&plan.states, idx),
+        &cov,
+    )
+    .map_err(plot_err)?;
+    let h = &plan.history;
+    tlqg::plot::convergence_svg(
+        &out.join("convergence.svg"),
+        &format!("{}: solver convergence", b.name),
+        &h.iter().map(|r| r.objective).collect::<Vec<_>>(),
+        &h.iter().map(|r| r.primal_inf).collect::<Vec<_>>(),
+        &h.iter().map(|r| r.dual_inf).collect::<Vec<_>>(),
+    )
+    .map_err(plot_err)?;
     summary(&b.name, &plan);
-    println!("wrote {}", path.display());
+    println!("wrote {}, plan.svg, convergence.svg", path.display());
     Ok(if plan.status.is_converged() { 0 } else { 1 })
 }
 
@@ -328,6 +409,40 @@ where
         "estimation_error": st.estimation_error,
     });
     let path = write(out, "stats.json", &v)?;
+    let (scene, idx) = scene_of(b);
+    let sims: Vec<_> = (0..runs.min(12))
+        .map(|i| {
+            tlqg::solve::simulate(
+                &b.problem,
+                &plan,
+                &policy,
+                &SimSettings::default(),
+                tlqg::solve::run_seed(seed, i),
+            )
+        })
+        .collect::<Result<_, _>>()?;
+    let truths: Vec<Vec<(f64, f64)>> = sims.iter().map(|r| xy(&r.true_states, idx)).collect();
+    tlqg::plot::execution_svg(
+        &out.join("execution.svg"),
+        &format!(
+            "{}: {} executions of the T-LQG policy",
+            b.name,
+            truths.len()
+        ),
+        &scene,
+        &xy(&plan.states, idx),
+        &truths,
+    )
+    .map_err(plot_err)?;
+    let means: Vec<_> = sims[0].beliefs.iter().map(|bl| bl.mean).collect();
+    tlqg::plot::estimate_svg(
+        &out.join("estimate.svg"),
+        &format!("{}: true state and EKF estimate (run 0)", b.name),
+        &scene,
+        &truths[0],
+        &xy(&means, idx),
+    )
+    .map_err(plot_err)?;
     println!(
         "{runs} runs: J^pi {:.5} +- {:.5} (J^p {:.5}), goal reached {:.1}%, keep-out entered {:.1}%, estimation error {:.4}",
         st.cost_mean,
@@ -337,7 +452,7 @@ where
         100.0 * st.keep_out_rate,
         st.estimation_error
     );
-    println!("wrote {}", path.display());
+    println!("wrote {}, execution.svg, estimate.svg", path.display());
     Ok(if plan.status.is_converged() { 0 } else { 1 })
 }
 

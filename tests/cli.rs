@@ -22,6 +22,29 @@ fn tmpdir(name: &str) -> std::path::PathBuf {
     d
 }
 
+/// The file parses as XML, its root is an `<svg>`, and it draws something.
+fn well_formed_svg(path: &std::path::Path) {
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let doc =
+        roxmltree::Document::parse(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    assert_eq!(
+        doc.root_element().tag_name().name(),
+        "svg",
+        "{}",
+        path.display()
+    );
+    let drawn = doc
+        .descendants()
+        .filter(|n| {
+            matches!(
+                n.tag_name().name(),
+                "polyline" | "path" | "polygon" | "circle"
+            )
+        })
+        .count();
+    assert!(drawn > 20, "{}: only {drawn} shapes", path.display());
+}
+
 #[test]
 fn plan_the_embedded_and_the_shipped_paper_car() {
     let dir = tmpdir("plan");
@@ -41,6 +64,9 @@ fn plan_the_embedded_and_the_shipped_paper_car() {
     assert_eq!(plan["gains"].as_array().unwrap().len(), 40);
     assert_eq!(plan["gains"][0].as_array().unwrap().len(), 2);
     assert!(plan["residuals"]["primal_inf"].as_f64().unwrap() <= 1e-6);
+    for svg in ["plan.svg", "convergence.svg"] {
+        well_formed_svg(&dir.join(svg));
+    }
     // The shipped file is the embedded one.
     let (code, stdout2, _) = tlqg(&["plan", "scenarios/paper_car.toml", "--out", out]);
     assert_eq!(code, 0);
@@ -65,6 +91,9 @@ fn simulate_writes_statistics() {
     assert_eq!(st["runs"], 200);
     assert_eq!(st["seed"], 9);
     assert!(st["cost_mean"].as_f64().unwrap() > st["nominal_cost"].as_f64().unwrap());
+    for svg in ["execution.svg", "estimate.svg"] {
+        well_formed_svg(&dir.join(svg));
+    }
     let (code, _, stderr) = tlqg(&["simulate", "--seed", "abc"]);
     assert_eq!(code, 2);
     assert!(stderr.contains("invalid value 'abc'"), "{stderr}");

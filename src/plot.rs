@@ -1,0 +1,415 @@
+//! SVG figures: the plan with its covariance ellipses, landmarks shaded by
+//! sensing quality and keep-out zones; executed and estimated trajectories;
+//! the solver's convergence.
+
+use plotters::prelude::*;
+use std::path::Path;
+
+/// What a figure of the plane shows besides trajectories.
+#[derive(Clone, Debug, Default)]
+pub struct Scene {
+    /// Landmarks with `(base_var, var_per_dist2)` of their sensor.
+    pub landmarks: Vec<([f64; 2], f64, f64)>,
+    /// Position-sensor lights with `(base_var, var_per_dist2)`.
+    pub lights: Vec<([f64; 2], f64, f64)>,
+    /// Keep-out zones `(centre, radius)`.
+    pub keep_out: Vec<([f64; 2], f64)>,
+    /// Goal position and radius.
+    pub goal: Option<([f64; 2], f64)>,
+    /// Start position.
+    pub start: [f64; 2],
+}
+
+/// A plotting failure.
+#[derive(Debug, thiserror::Error)]
+#[error("cannot draw {path}: {message}")]
+pub struct PlotError {
+    /// The file.
+    pub path: String,
+    /// Why.
+    pub message: String,
+}
+
+fn err(path: &Path, e: impl std::fmt::Display) -> PlotError {
+    PlotError {
+        path: path.display().to_string(),
+        message: e.to_string(),
+    }
+}
+
+fn circle(c: [f64; 2], r: f64) -> Vec<(f64, f64)> {
+    (0..=48)
+        .map(|k| {
+            let a = k as f64 / 48.0 * std::f64::consts::TAU;
+            (c[0] + r * a.cos(), c[1] + r * a.sin())
+        })
+        .collect()
+}
+
+/// The 1-sigma ellipse of a 2x2 covariance `[[a, b], [b, c]]` at `m`.
+pub fn ellipse(m: [f64; 2], a: f64, b: f64, c: f64) -> Vec<(f64, f64)> {
+    let tr = 0.5 * (a + c);
+    let disc = (0.25 * (a - c).powi(2) + b * b).sqrt();
+    let (l1, l2) = ((tr + disc).max(0.0), (tr - disc).max(0.0));
+    let th = 0.5 * (2.0 * b).atan2(a - c);
+    let (s, co) = th.sin_cos();
+    (0..=40)
+        .map(|k| {
+            let t = k as f64 / 40.0 * std::f64::consts::TAU;
+            let (u, v) = (l1.sqrt() * t.cos(), l2.sqrt() * t.sin());
+            (m[0] + co * u - s * v, m[1] + s * u + co * v)
+        })
+        .collect()
+}
+
+/// Square plot ranges around every point, with a margin.
+fn bounds(scene: &Scene, paths: &[&[(f64, f64)]]) -> ((f64, f64), (f64, f64)) {
+    let mut pts: Vec<(f64, f64)> = paths.iter().flat_map(|p| p.iter().copied()).collect();
+    pts.extend(scene.landmarks.iter().map(|l| (l.0[0], l.0[1])));
+    pts.extend(scene.lights.iter().map(|l| (l.0[0], l.0[1])));
+    for (c, r) in &scene.keep_out {
+        pts.extend([(c[0] - r, c[1] - r), (c[0] + r, c[1] + r)]);
+    }
+    if let Some((g, r)) = scene.goal {
+        pts.extend([(g[0] - r, g[1] - r), (g[0] + r, g[1] + r)]);
+    }
+    pts.push((scene.start[0], scene.start[1]));
+    let (mut x0, mut x1, mut y0, mut y1) = (
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+    );
+    for (x, y) in pts
+        .into_iter()
+        .filter(|p| p.0.is_finite() && p.1.is_finite())
+    {
+        x0 = x0.min(x);
+        x1 = x1.max(x);
+        y0 = y0.min(y);
+        y1 = y1.max(y);
+    }
+    let span = (x1 - x0).max(y1 - y0).max(1e-3) * 1.15;
+    let (cx, cy) = (0.5 * (x0 + x1), 0.5 * (y0 + y1));
+    (
+        (cx - span / 2.0, cx + span / 2.0),
+        (cy - span / 2.0, cy + span / 2.0),
+    )
+}
+
+type Chart<'a, 'b> = ChartContext<
+    'a,
+    SVGBackend<'b>,
+    Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+>;
+
+/// Draws the scene: sensing-quality shading, keep-out zones, goal, start.
+fn draw_scene(chart: &mut Chart<'_, '_>, scene: &Scene) -> Result<(), String> {
+    let e = |x: DrawingAreaErrorKind<std::io::Error>| x.to_string();
+    // Sensing quality: rings where the noise variance is 1.5, 2, 3, 5 times
+    // its value at the landmark, darker where measurements are better.
+    for (p, base, per) in scene.landmarks.iter().chain(scene.lights.iter()) {
+        for (j, f) in [5.0, 3.0, 2.0, 1.5].iter().enumerate() {
+            if *per <= 0.0 {
+                break;
+            }
+            let r = ((f - 1.0) * base / per).sqrt();
+            let shade = RGBColor(255, 200, 0).mix(0.12 + 0.08 * j as f64);
+            chart
+                .draw_series(std::iter::once(Polygon::new(circle(*p, r), shade.filled())))
+                .map_err(e)?;
+        }
+    }
+    chart
+        .draw_series(
+            scene
+                .landmarks
+                .iter()
+                .map(|(p, ..)| TriangleMarker::new((p[0], p[1]), 8, BLACK.filled())),
+        )
+        .map_err(e)?
+        .label("landmark (shade: sensing quality)")
+        .legend(|(x, y)| TriangleMarker::new((x, y), 6, BLACK.filled()));
+    if !scene.lights.is_empty() {
+        chart
+            .draw_series(
+                scene
+                    .lights
+                    .iter()
+                    .map(|(p, ..)| Circle::new((p[0], p[1]), 6, RGBColor(200, 120, 0).filled())),
+            )
+            .map_err(e)?
+            .label("position-sensor light")
+            .legend(|(x, y)| Circle::new((x, y), 5, RGBColor(200, 120, 0).filled()));
+    }
+    for (k, (c, r)) in scene.keep_out.iter().enumerate() {
+        chart
+            .draw_series(std::iter::once(Polygon::new(
+                circle(*c, *r),
+                RED.mix(0.25).filled(),
+            )))
+            .map_err(e)?;
+        let s = chart
+            .draw_series(LineSeries::new(circle(*c, *r), RED.stroke_width(2)))
+            .map_err(e)?;
+        if k == 0 {
+            s.label("keep-out zone").legend(|(x, y)| {
+                Rectangle::new([(x - 6, y - 4), (x + 6, y + 4)], RED.mix(0.5).filled())
+            });
+        }
+    }
+    if let Some((g, r)) = scene.goal {
+        chart
+            .draw_series(LineSeries::new(circle(g, r), GREEN.stroke_width(2)))
+            .map_err(e)?
+            .label("goal ball")
+            .legend(|(x, y)| PathElement::new(vec![(x - 8, y), (x + 8, y)], GREEN.stroke_width(2)));
+    }
+    chart
+        .draw_series(std::iter::once(Cross::new(
+            (scene.start[0], scene.start[1]),
+            7,
+            BLACK.stroke_width(2),
+        )))
+        .map_err(e)?
+        .label("start")
+        .legend(|(x, y)| Cross::new((x, y), 5, BLACK.stroke_width(2)));
+    Ok(())
+}
+
+fn plane<'a, 'b>(
+    root: &'a DrawingArea<SVGBackend<'b>, plotters::coord::Shift>,
+    title: &str,
+    scene: &Scene,
+    paths: &[&[(f64, f64)]],
+) -> Result<Chart<'a, 'b>, String> {
+    let ((x0, x1), (y0, y1)) = bounds(scene, paths);
+    let mut chart = ChartBuilder::on(root)
+        .caption(title, ("sans-serif", 22))
+        .margin(12)
+        .x_label_area_size(36)
+        .y_label_area_size(46)
+        .build_cartesian_2d(x0..x1, y0..y1)
+        .map_err(|e| e.to_string())?;
+    chart
+        .configure_mesh()
+        .x_desc("x")
+        .y_desc("y")
+        .light_line_style(WHITE.mix(0.0))
+        .draw()
+        .map_err(|e| e.to_string())?;
+    draw_scene(&mut chart, scene)?;
+    Ok(chart)
+}
+
+fn finish<'a, 'b: 'a>(chart: &mut Chart<'a, 'b>) -> Result<(), String> {
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .position(SeriesLabelPosition::UpperLeft)
+        .draw()
+        .map_err(|e| e.to_string())
+}
+
+/// The planned trajectory with its 1-sigma position ellipses.
+pub fn plan_svg(
+    path: &Path,
+    title: &str,
+    scene: &Scene,
+    traj: &[(f64, f64)],
+    cov: &[[f64; 3]],
+) -> Result<(), PlotError> {
+    let root = SVGBackend::new(path, (820, 820)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(path, e))?;
+    let run = || -> Result<(), String> {
+        let mut chart = plane(&root, title, scene, &[traj])?;
+        let every = (traj.len() / 20).max(1);
+        for (k, (p, c)) in traj.iter().zip(cov).enumerate().step_by(every) {
+            let s = chart
+                .draw_series(LineSeries::new(
+                    ellipse([p.0, p.1], c[0], c[1], c[2]),
+                    BLUE.mix(0.6),
+                ))
+                .map_err(|e| e.to_string())?;
+            if k == 0 {
+                s.label("1-sigma position covariance")
+                    .legend(|(x, y)| Circle::new((x, y), 5, BLUE.mix(0.6)));
+            }
+        }
+        chart
+            .draw_series(LineSeries::new(traj.iter().copied(), BLUE.stroke_width(3)))
+            .map_err(|e| e.to_string())?
+            .label("planned trajectory")
+            .legend(|(x, y)| PathElement::new(vec![(x - 8, y), (x + 8, y)], BLUE.stroke_width(3)));
+        chart
+            .draw_series(traj.iter().map(|p| Circle::new(*p, 2, BLUE.filled())))
+            .map_err(|e| e.to_string())?;
+        finish(&mut chart)
+    };
+    run().map_err(|m| err(path, m))?;
+    root.present().map_err(|e| err(path, e))
+}
+
+/// Several executed (true) trajectories against the plan.
+pub fn execution_svg(
+    path: &Path,
+    title: &str,
+    scene: &Scene,
+    plan: &[(f64, f64)],
+    runs: &[Vec<(f64, f64)>],
+) -> Result<(), PlotError> {
+    let root = SVGBackend::new(path, (820, 820)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(path, e))?;
+    let run = || -> Result<(), String> {
+        let mut all: Vec<&[(f64, f64)]> = vec![plan];
+        all.extend(runs.iter().map(|r| r.as_slice()));
+        let mut chart = plane(&root, title, scene, &all)?;
+        for (k, r) in runs.iter().enumerate() {
+            let s = chart
+                .draw_series(LineSeries::new(r.iter().copied(), BLACK.mix(0.35)))
+                .map_err(|e| e.to_string())?;
+            if k == 0 {
+                s.label("executions (true state)").legend(|(x, y)| {
+                    PathElement::new(vec![(x - 8, y), (x + 8, y)], BLACK.mix(0.35))
+                });
+            }
+        }
+        chart
+            .draw_series(LineSeries::new(plan.iter().copied(), BLUE.stroke_width(3)))
+            .map_err(|e| e.to_string())?
+            .label("plan")
+            .legend(|(x, y)| PathElement::new(vec![(x - 8, y), (x + 8, y)], BLUE.stroke_width(3)));
+        finish(&mut chart)
+    };
+    run().map_err(|m| err(path, m))?;
+    root.present().map_err(|e| err(path, e))
+}
+
+/// One run: the true trajectory and the EKF's estimate.
+pub fn estimate_svg(
+    path: &Path,
+    title: &str,
+    scene: &Scene,
+    truth: &[(f64, f64)],
+    estimate: &[(f64, f64)],
+) -> Result<(), PlotError> {
+    let root = SVGBackend::new(path, (820, 820)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(path, e))?;
+    let run = || -> Result<(), String> {
+        let mut chart = plane(&root, title, scene, &[truth, estimate])?;
+        chart
+            .draw_series(LineSeries::new(
+                truth.iter().copied(),
+                BLACK.stroke_width(2),
+            ))
+            .map_err(|e| e.to_string())?
+            .label("true state")
+            .legend(|(x, y)| PathElement::new(vec![(x - 8, y), (x + 8, y)], BLACK.stroke_width(2)));
+        chart
+            .draw_series(LineSeries::new(
+                estimate.iter().copied(),
+                MAGENTA.stroke_width(2),
+            ))
+            .map_err(|e| e.to_string())?
+            .label("EKF estimate")
+            .legend(|(x, y)| {
+                PathElement::new(vec![(x - 8, y), (x + 8, y)], MAGENTA.stroke_width(2))
+            });
+        chart
+            .draw_series(
+                estimate
+                    .iter()
+                    .map(|p| Circle::new(*p, 2, MAGENTA.filled())),
+            )
+            .map_err(|e| e.to_string())?;
+        finish(&mut chart)
+    };
+    run().map_err(|m| err(path, m))?;
+    root.present().map_err(|e| err(path, e))
+}
+
+/// The solver's convergence: objective, and log10 of the primal and dual
+/// infeasibility, per iteration.
+pub fn convergence_svg(
+    path: &Path,
+    title: &str,
+    objective: &[f64],
+    primal: &[f64],
+    dual: &[f64],
+) -> Result<(), PlotError> {
+    let root = SVGBackend::new(path, (900, 640)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(path, e))?;
+    let run = || -> Result<(), String> {
+        let (top, bottom) = root.split_vertically(300);
+        let n = objective.len().max(2) as f64;
+        let (lo, hi) = objective
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
+                (a.min(v), b.max(v))
+            });
+        let pad = ((hi - lo) * 0.1).max(1e-9);
+        let mut c1 = ChartBuilder::on(&top)
+            .caption(title, ("sans-serif", 20))
+            .margin(10)
+            .x_label_area_size(30)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0.0..n - 1.0, lo - pad..hi + pad)
+            .map_err(|e| e.to_string())?;
+        c1.configure_mesh()
+            .x_desc("iteration")
+            .y_desc("objective J")
+            .draw()
+            .map_err(|e| e.to_string())?;
+        c1.draw_series(LineSeries::new(
+            objective.iter().enumerate().map(|(i, &v)| (i as f64, v)),
+            BLUE.stroke_width(2),
+        ))
+        .map_err(|e| e.to_string())?;
+        let lg = |v: f64| v.max(1e-16).log10();
+        let ymin = primal
+            .iter()
+            .chain(dual)
+            .map(|&v| lg(v))
+            .fold(0.0f64, f64::min)
+            - 0.5;
+        let ymax = primal
+            .iter()
+            .chain(dual)
+            .map(|&v| lg(v))
+            .fold(-16.0f64, f64::max)
+            + 0.5;
+        let mut c2 = ChartBuilder::on(&bottom)
+            .margin(10)
+            .x_label_area_size(30)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0.0..n - 1.0, ymin..ymax)
+            .map_err(|e| e.to_string())?;
+        c2.configure_mesh()
+            .x_desc("iteration")
+            .y_desc("log10 infeasibility")
+            .draw()
+            .map_err(|e| e.to_string())?;
+        c2.draw_series(LineSeries::new(
+            primal.iter().enumerate().map(|(i, &v)| (i as f64, lg(v))),
+            RED.stroke_width(2),
+        ))
+        .map_err(|e| e.to_string())?
+        .label("primal (largest constraint violation)")
+        .legend(|(x, y)| PathElement::new(vec![(x - 8, y), (x + 8, y)], RED.stroke_width(2)));
+        c2.draw_series(LineSeries::new(
+            dual.iter().enumerate().map(|(i, &v)| (i as f64, lg(v))),
+            GREEN.stroke_width(2),
+        ))
+        .map_err(|e| e.to_string())?
+        .label("dual (largest Lagrangian gradient entry)")
+        .legend(|(x, y)| PathElement::new(vec![(x - 8, y), (x + 8, y)], GREEN.stroke_width(2)));
+        c2.configure_series_labels()
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .draw()
+            .map_err(|e| e.to_string())
+    };
+    run().map_err(|m| err(path, m))?;
+    root.present().map_err(|e| err(path, e))
+}
