@@ -16,6 +16,9 @@ use tlqg_model::check::DynamicsFn;
 use tlqg_model::sym::{pack, sym_len};
 use tlqg_model::{Cost, Dynamics, ModelError, Observation};
 
+/// The trust region never shrinks below this (in units of the control scale).
+const MIN_RADIUS: f64 = 1e-8;
+
 /// Where the iteration starts.
 #[derive(Clone, Copy, Debug)]
 pub enum InitialGuess<'a, const NX: usize, const NU: usize> {
@@ -1300,6 +1303,21 @@ where
             }
             let mut sol = sol;
             Self::unaugment_duals(&mut sol.z, &sol.x, &augs);
+            // The subproblem's multipliers are the best estimate at this
+            // iterate: if they satisfy the KKT conditions here, stop.
+            if self.meas.primal_inf <= set.tol_primal {
+                let keep = std::mem::replace(&mut self.y, sol.z.clone());
+                self.multipliers(&a);
+                let (dual_now, compl_now) = self.kkt(&a);
+                if dual_now <= tol_dual && compl_now <= tol_compl {
+                    rec.dual_inf = dual_now;
+                    rec.compl = compl_now;
+                    status = Status::Converged;
+                    self.push_record(rec, observer);
+                    break;
+                }
+                self.y = keep;
+            }
             let d = &sol.x[..self.lay.n_main];
             let slack: f64 = sol.x[self.lay.n_main..].iter().map(|s| s.max(0.0)).sum();
             rec.step_norm = d.iter().fold(0.0f64, |a, v| a.max(v.abs()));
@@ -1370,7 +1388,7 @@ where
                             self.radius = (2.0 * self.radius).min(1e6);
                         }
                     } else {
-                        self.radius = (alpha * used).max(1e-8);
+                        self.radius = (alpha * used).max(MIN_RADIUS);
                     }
                 }
                 None if self.skip_aug.is_empty()
@@ -1394,8 +1412,8 @@ where
                     if self.meas.primal_inf > set.tol_primal && slack > 1e-9 && self.penalty < 1e9 {
                         self.penalty = (self.penalty * 10.0).min(1e10);
                     }
-                    if self.radius > 1e-10 {
-                        self.radius *= 0.1;
+                    if self.radius > MIN_RADIUS {
+                        self.radius = (self.radius * 0.1).max(MIN_RADIUS);
                         self.push_record(rec, observer);
                         iters += 1;
                         continue;
