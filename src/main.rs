@@ -62,7 +62,7 @@ enum Command {
 #[derive(Subcommand)]
 enum Experiment {
     /// The separation claim: sweep the noise scale (the scenario's eps times
-    /// 1, 1/2, 1/4, 1/8), plan and run a Monte Carlo at each, write separation.json.
+    /// 1, 1/2, 1/4, 1/8), plan and run a Monte Carlo at each, write separation.json and separation.svg.
     Separation {
         /// Scenario file (TOML); the paper's scenario when omitted.
         scenario: Option<PathBuf>,
@@ -591,7 +591,15 @@ where
         "separation.json",
         &json!({ "scenario": b.name, "runs": runs, "delta": delta, "rows": table }),
     )?;
-    println!("wrote {}", path.display());
+    tlqg::plot::separation_svg(
+        &out.join("separation.svg"),
+        &format!("{}: separation of open-loop and feedback design", b.name),
+        &rows.iter().map(|r| r.eps).collect::<Vec<_>>(),
+        &rows.iter().map(|r| r.ratio).collect::<Vec<_>>(),
+        &rows.iter().map(|r| r.scaled_log_exit).collect::<Vec<_>>(),
+    )
+    .map_err(plot_err)?;
+    println!("wrote {}, separation.svg", path.display());
     Ok(0)
 }
 

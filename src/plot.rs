@@ -413,3 +413,100 @@ pub fn convergence_svg(
     run().map_err(|m| err(path, m))?;
     root.present().map_err(|e| err(path, e))
 }
+
+/// The separation experiment: `|mean| / std` of the cost error against
+/// `eps` (log-log, with the slope-1 line of the first-order theory through
+/// the largest `eps`), and `eps^2 ln P(exit)` against `eps`.
+pub fn separation_svg(
+    path: &Path,
+    title: &str,
+    eps: &[f64],
+    ratio: &[f64],
+    scaled_log_exit: &[f64],
+) -> Result<(), PlotError> {
+    let root = SVGBackend::new(path, (900, 640)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(path, e))?;
+    let run = || -> Result<(), String> {
+        let (top, bottom) = root.split_vertically(320);
+        let lx: Vec<f64> = eps.iter().map(|e| e.log10()).collect();
+        let ly: Vec<f64> = ratio.iter().map(|r| r.max(1e-6).log10()).collect();
+        let (x0, x1) = lx
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
+                (a.min(v), b.max(v))
+            });
+        let (y0, y1) = ly
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
+                (a.min(v), b.max(v))
+            });
+        let mut c1 = ChartBuilder::on(&top)
+            .caption(title, ("sans-serif", 20))
+            .margin(10)
+            .x_label_area_size(32)
+            .y_label_area_size(60)
+            .build_cartesian_2d(x0 - 0.1..x1 + 0.1, y0 - 0.3..y1 + 0.3)
+            .map_err(|e| e.to_string())?;
+        c1.configure_mesh()
+            .x_desc("log10 eps")
+            .y_desc("log10 |mean|/std of J^pi - J^p")
+            .draw()
+            .map_err(|e| e.to_string())?;
+        let (ax, ay) = (lx[0], ly[0]);
+        c1.draw_series(LineSeries::new(
+            lx.iter().map(|&x| (x, ay + (x - ax))),
+            BLACK.mix(0.5),
+        ))
+        .map_err(|e| e.to_string())?
+        .label("slope 1 (first-order theory)")
+        .legend(|(x, y)| PathElement::new(vec![(x - 8, y), (x + 8, y)], BLACK.mix(0.5)));
+        c1.draw_series(LineSeries::new(
+            lx.iter().copied().zip(ly.iter().copied()),
+            BLUE.stroke_width(2),
+        ))
+        .map_err(|e| e.to_string())?
+        .label("measured")
+        .legend(|(x, y)| PathElement::new(vec![(x - 8, y), (x + 8, y)], BLUE.stroke_width(2)));
+        c1.draw_series(
+            lx.iter()
+                .zip(&ly)
+                .map(|(&x, &y)| Circle::new((x, y), 4, BLUE.filled())),
+        )
+        .map_err(|e| e.to_string())?;
+        c1.configure_series_labels()
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .draw()
+            .map_err(|e| e.to_string())?;
+        let pts: Vec<(f64, f64)> = eps
+            .iter()
+            .zip(scaled_log_exit)
+            .filter(|(_, v)| v.is_finite())
+            .map(|(&e, &v)| (e, v))
+            .collect();
+        let (v0, v1) = pts
+            .iter()
+            .fold((0.0f64, 0.0f64), |(a, b), p| (a.min(p.1), b.max(p.1)));
+        let (e0, e1) = eps
+            .iter()
+            .fold((f64::INFINITY, 0.0f64), |(a, b), &v| (a.min(v), b.max(v)));
+        let mut c2 = ChartBuilder::on(&bottom)
+            .margin(10)
+            .x_label_area_size(32)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0.9 * e0..1.05 * e1, v0 - 0.02..v1 + 0.02)
+            .map_err(|e| e.to_string())?;
+        c2.configure_mesh()
+            .x_desc("eps")
+            .y_desc("eps^2 ln P(leave tube)")
+            .draw()
+            .map_err(|e| e.to_string())?;
+        c2.draw_series(LineSeries::new(pts.iter().copied(), RED.stroke_width(2)))
+            .map_err(|e| e.to_string())?;
+        c2.draw_series(pts.iter().map(|&p| Circle::new(p, 4, RED.filled())))
+            .map_err(|e| e.to_string())?;
+        Ok(())
+    };
+    run().map_err(|m| err(path, m))?;
+    root.present().map_err(|e| err(path, e))
+}

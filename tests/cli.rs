@@ -220,6 +220,7 @@ fn check_and_the_separation_experiment() {
     let rows = v["rows"].as_array().unwrap();
     assert_eq!(rows.len(), 4);
     assert!(rows[3]["ratio"].as_f64().unwrap() < rows[0]["ratio"].as_f64().unwrap());
+    well_formed_svg(&dir.join("separation.svg"));
     let (code, _, _) = tlqg(&["experiment", "separation", "--delta", "-1"]);
     assert_eq!(code, 2);
 }
