@@ -37,24 +37,6 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         },
         delta,
     )?;
-    println!(
-        "| eps | J^p | mean(J^pi - J^p) | std | |mean|/std | skewness | goal rate | P(exit, delta={delta}) | eps^2 ln P |"
-    );
-    println!("|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
-    for r in &rows {
-        let s = &r.stats;
-        println!(
-            "| {} | {:.5} | {:.5} | {:.5} | {:.3} | {:.3} | {:.3} | {:.4} | {:.4} |",
-            r.eps,
-            s.nominal_cost,
-            s.error_mean,
-            s.error_std,
-            r.ratio,
-            s.error_skewness,
-            s.goal_rate,
-            r.tube_exit,
-            r.scaled_log_exit
-        );
-    }
+    print!("{}", tlqg::separation_table(&rows, delta));
     Ok(())
 }

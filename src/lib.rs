@@ -26,6 +26,30 @@ pub use tlqg_ad as ad;
 pub use tlqg_model as model;
 pub use tlqg_solve as solve;
 
+/// The separation experiment's rows as a Markdown table (the README's).
+pub fn separation_table(rows: &[tlqg_solve::SeparationRow], delta: f64) -> String {
+    let mut t = format!(
+        "| eps | J^p | mean(J^pi - J^p) | std | |mean|/std | skewness | goal rate | P(exit, delta={delta}) | eps^2 ln P |\n"
+    );
+    t.push_str("|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
+    for r in rows {
+        let s = &r.stats;
+        t.push_str(&format!(
+            "| {} | {:.5} | {:.5} | {:.5} | {:.3} | {:.3} | {:.3} | {:.4} | {:.4} |\n",
+            r.eps,
+            s.nominal_cost,
+            s.error_mean,
+            s.error_std,
+            r.ratio,
+            s.error_skewness,
+            s.goal_rate,
+            r.tube_exit,
+            r.scaled_log_exit
+        ));
+    }
+    t
+}
+
 /// The paper's scenario ("paper-car") as problem.md fixes it.
 pub mod paper_car {
     use nalgebra::Vector3;

@@ -561,25 +561,10 @@ where
         },
         delta,
     )?;
-    println!(
-        "| eps | J^p | mean(J^pi - J^p) | std | |mean|/std | skewness | goal rate | P(exit) | eps^2 ln P |"
-    );
-    println!("|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
+    print!("{}", tlqg::separation_table(&rows, delta));
     let mut table = Vec::new();
     for r in &rows {
         let s = &r.stats;
-        println!(
-            "| {} | {:.5} | {:.5} | {:.5} | {:.3} | {:.3} | {:.3} | {:.4} | {:.4} |",
-            r.eps,
-            s.nominal_cost,
-            s.error_mean,
-            s.error_std,
-            r.ratio,
-            s.error_skewness,
-            s.goal_rate,
-            r.tube_exit,
-            r.scaled_log_exit
-        );
         table.push(json!({
             "eps": r.eps, "nominal_cost": s.nominal_cost, "error_mean": s.error_mean, "error_std": s.error_std,
             "ratio": r.ratio, "skewness": s.error_skewness, "goal_rate": s.goal_rate, "tube_exit": r.tube_exit,
