@@ -588,24 +588,27 @@ where
     Ok(0)
 }
 
+/// Calls `$f(&built, args..)` for whichever model kind the scenario has
+/// (the commands are generic over the model; the dispatch happens once here).
+macro_rules! for_model {
+    ($scenario:expr, $f:ident($($arg:expr),*)) => {
+        match $scenario {
+            Scenario::Unicycle(b) => $f(&b $(, $arg)*),
+            Scenario::Bicycle(b) => $f(&b $(, $arg)*),
+            Scenario::Point(b) => $f(&b $(, $arg)*),
+            Scenario::DoubleIntegrator(b) => $f(&b $(, $arg)*),
+        }
+    };
+}
+
 fn run(cli: Cli) -> Result<u8, CliError> {
     match cli.command {
         Command::Plan {
             scenario,
             out,
             verbose,
-        } => match load(&scenario)? {
-            Scenario::Unicycle(b) => cmd_plan(&b, &out, verbose),
-            Scenario::Bicycle(b) => cmd_plan(&b, &out, verbose),
-            Scenario::Point(b) => cmd_plan(&b, &out, verbose),
-            Scenario::DoubleIntegrator(b) => cmd_plan(&b, &out, verbose),
-        },
-        Command::Check { scenario } => match load(&scenario)? {
-            Scenario::Unicycle(b) => cmd_check(&b),
-            Scenario::Bicycle(b) => cmd_check(&b),
-            Scenario::Point(b) => cmd_check(&b),
-            Scenario::DoubleIntegrator(b) => cmd_check(&b),
-        },
+        } => for_model!(load(&scenario)?, cmd_plan(&out, verbose)),
+        Command::Check { scenario } => for_model!(load(&scenario)?, cmd_check()),
         Command::Experiment {
             which:
                 Experiment::Separation {
@@ -614,23 +617,17 @@ fn run(cli: Cli) -> Result<u8, CliError> {
                     delta,
                     out,
                 },
-        } => match load(&scenario)? {
-            Scenario::Unicycle(b) => cmd_separation(&b, runs, delta, &out),
-            Scenario::Bicycle(b) => cmd_separation(&b, runs, delta, &out),
-            Scenario::Point(b) => cmd_separation(&b, runs, delta, &out),
-            Scenario::DoubleIntegrator(b) => cmd_separation(&b, runs, delta, &out),
-        },
+        } => {
+            for_model!(load(&scenario)?, cmd_separation(runs, delta, &out))
+        }
         Command::Simulate {
             scenario,
             runs,
             seed,
             out,
-        } => match load(&scenario)? {
-            Scenario::Unicycle(b) => cmd_simulate(&b, runs, seed, &out),
-            Scenario::Bicycle(b) => cmd_simulate(&b, runs, seed, &out),
-            Scenario::Point(b) => cmd_simulate(&b, runs, seed, &out),
-            Scenario::DoubleIntegrator(b) => cmd_simulate(&b, runs, seed, &out),
-        },
+        } => {
+            for_model!(load(&scenario)?, cmd_simulate(runs, seed, &out))
+        }
     }
 }
 
