@@ -1559,17 +1559,8 @@ where
             if !x.iter().all(|v| v.is_finite()) {
                 return Err((t, "state (motion model output)".into()));
             }
-            let prior = model.predict(&it.x[t - 1], &u, &it.p[t - 1]);
-            if !prior.iter().all(|v| v.is_finite()) {
-                return Err((t, "prior covariance".into()));
-            }
-            let (post, (min_s, comp)) = model.update(&prior, &x);
-            if min_s.is_nan() || min_s <= 0.0 {
-                return Err((t, format!("innovation variance of measurement {comp}")));
-            }
-            if !post.iter().all(|v| v.is_finite()) {
-                return Err((t, "posterior covariance".into()));
-            }
+            let (prior, post) =
+                checked_covariance_step(model, t, &it.x[t - 1], &u, &it.p[t - 1], &x)?;
             it.u[t - 1] = u;
             it.x[t] = x;
             it.prior[t] = prior;
@@ -1662,23 +1653,47 @@ where
     M: Dynamics<NX, NU>,
     S: Observation<NX>,
 {
-    let model = &prob.model;
     for t in 1..it.x.len() {
-        let prior = model.predict(&it.x[t - 1], &it.u[t - 1], &it.p[t - 1]);
-        let (post, (min_s, comp)) = model.update(&prior, &it.x[t]);
-        if !prior.iter().all(|v| v.is_finite()) {
-            return Err((t, "prior covariance".into()));
-        }
-        if min_s.is_nan() || min_s <= 0.0 {
-            return Err((t, format!("innovation variance of measurement {comp}")));
-        }
-        if !post.iter().all(|v| v.is_finite()) {
-            return Err((t, "posterior covariance".into()));
-        }
+        let (prior, post) = checked_covariance_step(
+            &prob.model,
+            t,
+            &it.x[t - 1],
+            &it.u[t - 1],
+            &it.p[t - 1],
+            &it.x[t],
+        )?;
         it.prior[t] = prior;
         it.p[t] = post;
     }
     Ok(())
+}
+
+/// One covariance step `(P-_t, P+_t)`, or the step and quantity that is not finite.
+#[allow(clippy::type_complexity)]
+fn checked_covariance_step<M, S, const NX: usize, const NU: usize>(
+    model: &tlqg_model::BeliefModel<M, S, NX, NU>,
+    t: usize,
+    x_prev: &SVector<f64, NX>,
+    u: &SVector<f64, NU>,
+    p_prev: &SMatrix<f64, NX, NX>,
+    x: &SVector<f64, NX>,
+) -> Result<(SMatrix<f64, NX, NX>, SMatrix<f64, NX, NX>), (usize, String)>
+where
+    M: Dynamics<NX, NU>,
+    S: Observation<NX>,
+{
+    let prior = model.predict(x_prev, u, p_prev);
+    if !prior.iter().all(|v| v.is_finite()) {
+        return Err((t, "prior covariance".into()));
+    }
+    let (post, (min_s, comp)) = model.update(&prior, x);
+    if min_s.is_nan() || min_s <= 0.0 {
+        return Err((t, format!("innovation variance of measurement {comp}")));
+    }
+    if !post.iter().all(|v| v.is_finite()) {
+        return Err((t, "posterior covariance".into()));
+    }
+    Ok((prior, post))
 }
 
 /// Objective and violations of an iterate (covariances already rolled out).
