@@ -9,7 +9,8 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use tlqg::scenario::{self, Built, Scenario, ScenarioError};
 use tlqg::solve::{
-    McSettings, Plan, Policy, ReplanRule, SimSettings, TablePrinter, monte_carlo, solve, solve_with,
+    McSettings, Plan, Policy, ReplanRule, SimSettings, TablePrinter, monte_carlo_observed, solve,
+    solve_with,
 };
 use tlqg_model::Dynamics;
 
@@ -378,7 +379,14 @@ where
         max_replans: 5,
         solver: b.solver.clone(),
     });
-    let st = monte_carlo(
+    // Drawn on stderr only when it is a terminal (indicatif hides it otherwise).
+    let bar = indicatif::ProgressBar::new(runs as u64).with_style(
+        indicatif::ProgressStyle::with_template(
+            "{spinner} closed-loop runs {bar:40} {pos}/{len} ({per_sec}, eta {eta})",
+        )
+        .expect("a valid progress template"),
+    );
+    let st = monte_carlo_observed(
         &b.problem,
         &plan,
         &policy,
@@ -390,7 +398,10 @@ where
                 kicks: vec![],
             },
         },
-    )?;
+        &|| bar.inc(1),
+    );
+    bar.finish_and_clear();
+    let st = st?;
     let v = json!({
         "scenario": b.name,
         "plan_status": plan.status.to_string(),

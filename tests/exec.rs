@@ -5,7 +5,7 @@ use tlqg::model::{BeliefModel, DoubleIntegrator, LinearSensor, Noise};
 use tlqg::paper_car;
 use tlqg::solve::{
     Belief, Ekf, ExecError, Kick, McSettings, Plan, Policy, ReplanRule, Settings, SimSettings,
-    monte_carlo, simulate, solve, wrap_angle,
+    monte_carlo, monte_carlo_observed, simulate, solve, wrap_angle,
 };
 
 fn planned(eps: f64) -> (Plan<3, 2>, Policy<3, 2>) {
@@ -104,6 +104,15 @@ fn seeded_runs_are_reproducible_across_thread_counts() {
     let (one, two, four) = (run(1), run(2), run(4));
     assert_eq!(one, two);
     assert_eq!(one, four);
+    // The progress callback (the CLI's progress bar) sees every run once and
+    // does not change the statistics.
+    let seen = std::sync::atomic::AtomicUsize::new(0);
+    let observed = monte_carlo_observed(&problem, &plan, &policy, &settings, &|| {
+        seen.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    })
+    .unwrap();
+    assert_eq!(seen.into_inner(), settings.runs);
+    assert_eq!(observed, one);
 }
 
 /// The nominal plan ends on the goal ball's boundary (the constraint is

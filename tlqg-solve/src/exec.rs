@@ -602,6 +602,25 @@ where
     C: Cost<NX, NU> + Clone + Sync,
     G: StageConstraints<NX, NU> + Clone + Sync,
 {
+    monte_carlo_observed(problem, plan, policy, settings, &|| {})
+}
+
+/// [`monte_carlo`] that calls `on_run` after each finished run (from the
+/// worker thread that ran it), for progress reporting. The statistics do not
+/// depend on the callback or on the number of threads.
+pub fn monte_carlo_observed<M, S, C, G, const NX: usize, const NU: usize>(
+    problem: &Problem<M, S, C, G, NX, NU>,
+    plan: &Plan<NX, NU>,
+    policy: &Policy<NX, NU>,
+    settings: &McSettings<NX>,
+    on_run: &(dyn Fn() + Sync),
+) -> Result<McStats, ExecError>
+where
+    M: Dynamics<NX, NU> + Clone + Sync,
+    S: Observation<NX> + Clone + Sync,
+    C: Cost<NX, NU> + Clone + Sync,
+    G: StageConstraints<NX, NU> + Clone + Sync,
+{
     if settings.runs == 0 {
         return Err(ExecError::Invalid {
             what: "runs".into(),
@@ -612,13 +631,15 @@ where
     let runs: Vec<Run<NX, NU>> = (0..settings.runs)
         .into_par_iter()
         .map(|i| {
-            simulate(
+            let run = simulate(
                 problem,
                 plan,
                 policy,
                 &settings.sim,
                 run_seed(settings.seed, i),
-            )
+            );
+            on_run();
+            run
         })
         .collect::<Result<_, _>>()?;
     Ok(summarise(&runs, plan.objective))

@@ -60,7 +60,7 @@ mod transcription;
 pub use error::SolveError;
 pub use exec::{
     Belief, Ekf, ExecError, Kick, McSettings, McStats, ReplanRule, Run, SeparationRow, SimSettings,
-    monte_carlo, run_seed, separation, simulate, summarise, wrap_angle,
+    monte_carlo, monte_carlo_observed, run_seed, separation, simulate, summarise, wrap_angle,
 };
 pub use observer::{IterationRecord, Observer, TablePrinter};
 pub use plan::{Multipliers, Plan, Residuals, Status, Timings, Violation};
