@@ -63,6 +63,15 @@ pub enum Status {
     },
     /// No step length gave enough decrease of the merit function.
     LineSearchFailed,
+    /// The iterate is feasible and has stopped moving (the objective and the
+    /// step settled for several iterations), but the multiplier estimates do
+    /// not certify the KKT conditions: typically a degenerate active set
+    /// (constraints active with non-unique multipliers) or a very flat or
+    /// non-convex objective. The plan is usable; its optimality is not proven.
+    Stalled {
+        /// The smallest Lagrangian-gradient residual seen while stalled.
+        dual_inf: f64,
+    },
     /// The conic subproblem could not be solved.
     SubproblemFailed(String),
 }
@@ -91,6 +100,10 @@ impl fmt::Display for Status {
                 write!(f, "non-finite evaluation: {what} at step {step}")
             }
             Status::LineSearchFailed => write!(f, "line search failed"),
+            Status::Stalled { dual_inf } => write!(
+                f,
+                "stalled at a feasible point: the objective no longer falls but the multipliers do not certify optimality (dual infeasibility {dual_inf:.1e})"
+            ),
             Status::SubproblemFailed(s) => write!(f, "subproblem failed: {s}"),
         }
     }

@@ -18,6 +18,10 @@ use tlqg_model::{Cost, Dynamics, ModelError, Observation};
 
 /// The trust region never shrinks below this (in units of the control scale).
 const MIN_RADIUS: f64 = 1e-8;
+/// Feasible iterations without progress before the solve reports a stall.
+const STALL_ITERATIONS: usize = 10;
+/// Bound on the curvature scale of the activity-preserving augmentation.
+const RHO_CAP: f64 = 1e4;
 
 /// Where the iteration starts.
 #[derive(Clone, Copy, Debug)]
@@ -461,10 +465,11 @@ where
         let ar = a.as_ref();
         let sym = ar.symbolic();
         let (cp, ri, vals) = (sym.col_ptr(), sym.row_idx(), ar.val());
+        let tr = l.tr_rows();
         let mut r = self.q[..l.n_main].to_vec();
         for j in 0..l.n_main {
             for kk in cp[j]..cp[j + 1] {
-                if ri[kk] >= l.n_eq {
+                if ri[kk] >= l.n_eq && !tr.contains(&ri[kk]) {
                     r[j] += vals[kk] * self.y[ri[kk]];
                 }
             }
@@ -602,7 +607,12 @@ where
         const NEAR: f64 = 1e-2;
         for t in 1..=l.k {
             let c = &self.stages[t - 1];
-            let rho = 10.0 * (1.0 + windows[t - 1].amax());
+            // Above the stage's curvature, but bounded: a weight of the
+            // covariance Hessians' size (1e6 at eps = 0.01) makes the
+            // subproblem so ill-conditioned that its multipliers no longer
+            // certify the KKT conditions (measured: eps 1e-3 and 1e-2 stalled
+            // uncapped, converge capped).
+            let rho = 10.0 * (1.0 + windows[t - 1].amax()).min(RHO_CAP);
             for j in 0..l.nk {
                 let g = c.oval[1 + j];
                 if active(self.y[l.keep_row(t, j)]) && g >= -NEAR {
@@ -1165,11 +1175,16 @@ where
         let ar = a.as_ref();
         let sym = ar.symbolic();
         let (cp, ri, vals) = (sym.col_ptr(), sym.row_idx(), ar.val());
+        // The trust-region rows are artificial: their multipliers never
+        // count towards stationarity.
+        let tr = l.tr_rows();
         let mut dual = 0.0f64;
         for j in 0..l.n_main {
             let mut g = self.q[j];
             for k in cp[j]..cp[j + 1] {
-                g += vals[k] * self.y[ri[k]];
+                if !tr.contains(&ri[k]) {
+                    g += vals[k] * self.y[ri[k]];
+                }
             }
             dual = dual.max(g.abs());
         }
@@ -1214,6 +1229,11 @@ where
         let mut iters = 0;
         let mut stall = 0usize;
         let mut last_primal = f64::INFINITY;
+        // Consecutive feasible iterations without progress, and the best
+        // dual residual among them.
+        let mut settled = 0usize;
+        let mut settled_dual = f64::INFINITY;
+        let mut restarted = false;
         // The latest line search that met a non-finite model output: (iteration, step, what).
         let mut last_nonfinite: Option<(usize, usize, String)> = None;
         let t0 = Instant::now();
@@ -1371,6 +1391,19 @@ where
             }
             match accepted {
                 Some((it, ms)) => {
+                    let moved = alpha * rec.step_norm;
+                    let fell = self.meas.objective - ms.objective;
+                    if self.meas.primal_inf <= set.tol_primal
+                        && ms.primal_inf <= set.tol_primal
+                        && fell.abs() <= 1e-12 * self.meas.objective.abs().max(1.0)
+                        && moved <= 1e-9
+                    {
+                        settled += 1;
+                        settled_dual = settled_dual.min(dual_inf);
+                    } else {
+                        settled = 0;
+                        settled_dual = f64::INFINITY;
+                    }
                     self.skip_aug.clear();
                     rec.step = alpha;
                     self.it = it;
@@ -1431,6 +1464,23 @@ where
             }
             self.push_record(rec, observer);
             iters += 1;
+            if settled >= STALL_ITERATIONS && !restarted {
+                // Once: restart the trust region and the regularisation, in
+                // case they, not the problem, hold the iterate back.
+                restarted = true;
+                settled = 0;
+                self.radius = set.trust_region_init;
+                self.mu = 0.0;
+                self.reg = set.regularization;
+            } else if settled >= STALL_ITERATIONS {
+                status = Status::Stalled {
+                    dual_inf: settled_dual,
+                };
+                let te = Instant::now();
+                let _ = self.eval_first();
+                self.timings.evaluation += te.elapsed().as_secs_f64();
+                break;
+            }
             // Infeasibility: the violation no longer falls while the subproblem needs slacks.
             if self.meas.primal_inf > set.tol_primal && slack > 1e-9 {
                 if self.meas.primal_inf > 0.999 * last_primal {

@@ -170,6 +170,12 @@ impl Layout {
     pub fn tr_row(&self, t: usize, i: usize) -> usize {
         self.bu_row(self.k + 1, 0) + 2 * ((t - 1) * self.nu + i)
     }
+    /// The trust-region rows: artificial, so never part of a KKT check or
+    /// of the multiplier estimate.
+    pub fn tr_rows(&self) -> std::ops::Range<usize> {
+        let r0 = self.tr_row(1, 0);
+        r0..r0 + 2 * self.k * self.nu
+    }
     pub fn goal_row(&self) -> usize {
         self.n_eq + self.n_nonneg
     }
