@@ -14,6 +14,21 @@ use tlqg_model::{
 };
 use tlqg_solve::{NoConstraints, Problem, Settings, SolveError};
 
+/// Largest `task.horizon` a scenario file may ask for (the library itself
+/// has no such limit; memory grows by about 50 kB per step on paper-car).
+pub const MAX_HORIZON: usize = 100_000;
+/// Most `[[sensors]]` in a scenario file.
+pub const MAX_SENSORS: usize = 64;
+/// Most landmarks of one range-bearing sensor in a scenario file.
+pub const MAX_LANDMARKS: usize = 1_000;
+/// Most `[[keep_out]]` zones in a scenario file.
+pub const MAX_KEEP_OUT: usize = 1_000;
+
+/// Largest `solver.max_time_s` (one day).
+pub const MAX_TIME_S: f64 = 86_400.0;
+/// Most `simulation.runs` in a scenario file.
+pub const MAX_RUNS: usize = 100_000_000;
+
 /// The paper's scenario, as shipped in `scenarios/paper_car.toml`.
 pub const PAPER_CAR: &str = include_str!("../scenarios/paper_car.toml");
 
@@ -148,6 +163,12 @@ impl<const NX: usize> Observation<NX> for ScenarioSensor {
         match self {
             Self::RangeBearing(s) => Observation::<NX>::is_angle(s, i),
             Self::Position(s) => Observation::<NX>::is_angle(s, i),
+        }
+    }
+    fn singularity(&self, x: &SVector<f64, NX>) -> Option<String> {
+        match self {
+            Self::RangeBearing(s) => s.singularity(x),
+            Self::Position(s) => s.singularity(x),
         }
     }
     fn validate(&self) -> Result<(), ModelError> {
@@ -427,6 +448,16 @@ where
             "at least one [[sensors]] is needed",
         ));
     }
+    if f.sensors.get_ref().len() > MAX_SENSORS {
+        return Err(cx.err(
+            &f.sensors.span(),
+            "sensors",
+            &format!(
+                "{} sensors (a scenario file allows at most {MAX_SENSORS})",
+                f.sensors.get_ref().len()
+            ),
+        ));
+    }
     let mut sensors = Vec::new();
     for (j, s) in f.sensors.get_ref().iter().enumerate() {
         let sec = s.get_ref();
@@ -447,6 +478,16 @@ where
                         &lm.span(),
                         &field("landmarks"),
                         "no landmarks (give at least one)",
+                    ));
+                }
+                if lm.get_ref().len() > MAX_LANDMARKS {
+                    return Err(cx.err(
+                        &lm.span(),
+                        &field("landmarks"),
+                        &format!(
+                            "{} landmarks (a scenario file allows at most {MAX_LANDMARKS} per sensor)",
+                            lm.get_ref().len()
+                        ),
                     ));
                 }
                 if lm.get_ref().iter().flatten().any(|v| !v.is_finite()) {
@@ -507,6 +548,23 @@ where
     let goal = vector::<NX>(cx, "task.goal", &task.goal, false, &what_x)?;
     let goal_radius = positive(cx, "task.goal_radius", &task.goal_radius)?;
     let horizon = count(cx, "task.horizon", &task.horizon, 1)?;
+    if horizon > MAX_HORIZON {
+        return Err(cx.err(
+            &task.horizon.span(),
+            "task.horizon",
+            &format!("{horizon} steps (a scenario file allows at most {MAX_HORIZON})"),
+        ));
+    }
+    if f.keep_out.len() > MAX_KEEP_OUT {
+        return Err(cx.err(
+            &f.keep_out[MAX_KEEP_OUT].span(),
+            "keep_out",
+            &format!(
+                "{} keep-out zones (a scenario file allows at most {MAX_KEEP_OUT})",
+                f.keep_out.len()
+            ),
+        ));
+    }
     let control_radius = positive(cx, "task.control_radius", &task.control_radius)?;
     let wu = vector::<NU>(
         cx,
@@ -568,8 +626,15 @@ where
             solver.max_iter = count(cx, "solver.max_iter", v, 1)?;
         }
         if let Some(v) = &s.max_time_s {
-            solver.max_time =
-                std::time::Duration::from_secs_f64(positive(cx, "solver.max_time_s", v)?);
+            let secs = positive(cx, "solver.max_time_s", v)?;
+            if secs > MAX_TIME_S {
+                return Err(cx.err(
+                    &v.span(),
+                    "solver.max_time_s",
+                    &format!("{secs} s (at most {MAX_TIME_S} s)"),
+                ));
+            }
+            solver.max_time = std::time::Duration::from_secs_f64(secs);
         }
         if let Some(v) = &s.tol_primal {
             solver.tol_primal = positive(cx, "solver.tol_primal", v)?;
@@ -586,6 +651,13 @@ where
         let s = s.get_ref();
         if let Some(v) = &s.runs {
             runs = count(cx, "simulation.runs", v, 1)?;
+            if runs > MAX_RUNS {
+                return Err(cx.err(
+                    &v.span(),
+                    "simulation.runs",
+                    &format!("{runs} runs (a scenario file allows at most {MAX_RUNS})"),
+                ));
+            }
         }
         if let Some(v) = &s.seed {
             seed = count(cx, "simulation.seed", v, 0)? as u64;

@@ -307,6 +307,9 @@ impl<M: Dynamics<NX, NU>, S: Observation<NX>, const NX: usize, const NU: usize>
             let (x, p) = (tr.states[t], tr.posteriors[t]);
             let xn = self.dynamics.step(&x, u);
             check_vector("state", t + 1, &xn)?;
+            if let Some(why) = self.sensor.singularity(&xn) {
+                return Err(ModelError::SingularMeasurement { why, step: t + 1 });
+            }
             let prior = self.predict(&x, u, &p);
             check_matrix("prior covariance", t + 1, &prior)?;
             let (post, (min_s, component)) = self.update(&prior, &xn);

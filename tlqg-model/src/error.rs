@@ -70,6 +70,15 @@ pub enum ModelError {
         /// The offending value.
         value: f64,
     },
+    /// The measurement model is not differentiable at a state of the
+    /// rollout (see [`Observation::singularity`](crate::Observation::singularity)).
+    #[error("at step {step}: {why}")]
+    SingularMeasurement {
+        /// The sensor's explanation.
+        why: String,
+        /// The time step.
+        step: usize,
+    },
     /// The innovation variance of a measurement is not positive, so the
     /// Kalman update is undefined.
     #[error(

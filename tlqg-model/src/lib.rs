@@ -50,7 +50,8 @@ pub use cost::{
 pub use dynamics::{Bicycle, DoubleIntegrator, Dynamics, Point, Unicycle, linearize};
 pub use error::ModelError;
 pub use sensor::{
-    Composite, LinearSensor, Observation, PositionSensor, RangeBearing, linearize_sensor,
+    Composite, LANDMARK_CONTACT, LinearSensor, Observation, PositionSensor, RangeBearing,
+    linearize_sensor,
 };
 pub use tlqg_ad::{self, Scalar};
 

@@ -31,6 +31,15 @@ pub trait Observation<const NX: usize> {
         false
     }
 
+    /// Where `h` is not differentiable at `x` (for instance a range-bearing
+    /// sensor on its own landmark: range 0, bearing undefined), why; the
+    /// planner and the belief rollout then stop there with this reason
+    /// instead of propagating NaN, and the EKF skips the update. Default:
+    /// nowhere.
+    fn singularity(&self, _x: &SVector<f64, NX>) -> Option<String> {
+        None
+    }
+
     /// Checks the sensor's parameters.
     fn validate(&self) -> Result<(), ModelError> {
         if self.nz() == 0 {
@@ -77,6 +86,10 @@ fn check_index(what: &str, index: usize, nx: usize) -> Result<(), ModelError> {
         })
     }
 }
+
+/// Relative distance to a landmark below which [`RangeBearing`] reports a
+/// [singularity](Observation::singularity).
+pub const LANDMARK_CONTACT: f64 = 1e-9;
 
 /// Range and bearing to each landmark `l_i`:
 /// `z = (|l_i - p|, atan2(l_iy - py, l_ix - px) - theta)` per landmark, with
@@ -149,6 +162,19 @@ impl<const NX: usize> Observation<NX> for RangeBearing {
     }
     fn is_angle(&self, i: usize) -> bool {
         i % 2 == 1
+    }
+    fn singularity(&self, x: &SVector<f64, NX>) -> Option<String> {
+        let (px, py) = (x[self.position.0], x[self.position.1]);
+        self.landmarks.iter().enumerate().find_map(|(j, l)| {
+            let r = (l[0] - px).hypot(l[1] - py);
+            // Below this the bearing's derivative (1/r) is not meaningful.
+            (r <= LANDMARK_CONTACT * (1.0 + l[0].abs().max(l[1].abs()))).then(|| {
+                format!(
+                    "range-bearing sensor: the position ({px}, {py}) is on landmark {j} at ({}, {}) (range {r:e}: the bearing is undefined there)",
+                    l[0], l[1]
+                )
+            })
+        })
     }
     fn validate(&self) -> Result<(), ModelError> {
         if self.landmarks.is_empty() {
@@ -329,6 +355,9 @@ impl<S: Observation<NX>, const NX: usize> Observation<NX> for Composite<S> {
         let (s, j) = self.locate(i);
         s.is_angle(j)
     }
+    fn singularity(&self, x: &SVector<f64, NX>) -> Option<String> {
+        self.0.iter().find_map(|s| s.singularity(x))
+    }
     fn validate(&self) -> Result<(), ModelError> {
         if self.0.is_empty() {
             return Err(ModelError::EmptySensor {
@@ -366,6 +395,9 @@ impl<A: Observation<NX>, B: Observation<NX>, const NX: usize> Observation<NX> fo
         } else {
             self.1.is_angle(i - n)
         }
+    }
+    fn singularity(&self, x: &SVector<f64, NX>) -> Option<String> {
+        self.0.singularity(x).or_else(|| self.1.singularity(x))
     }
     fn validate(&self) -> Result<(), ModelError> {
         self.0.validate()?;

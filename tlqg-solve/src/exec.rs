@@ -120,7 +120,10 @@ impl<'a, M: Dynamics<NX, NU>, S: Observation<NX>, const NX: usize, const NU: usi
         Ok(Belief { mean: x, cov })
     }
 
-    /// The measurement update with `z` (length `nz`).
+    /// The measurement update with `z` (length `nz`). Where the sensor is
+    /// [singular](Observation::singularity) at the estimate (for instance on
+    /// a landmark) its linearisation means nothing: the update is skipped
+    /// and the prior belief returned.
     pub fn update(&self, b: &Belief<NX>, z: &[f64], step: usize) -> Result<Belief<NX>, ExecError> {
         let sensor = self.model.sensor();
         let nz = sensor.nz();
@@ -130,6 +133,9 @@ impl<'a, M: Dynamics<NX, NU>, S: Observation<NX>, const NX: usize, const NU: usi
                 expected: nz,
                 got: z.len(),
             });
+        }
+        if sensor.singularity(&b.mean).is_some() {
+            return Ok(b.clone());
         }
         let e2 = self.model.noise().eps.powi(2);
         let (h0, hm, var) = linearize_sensor(sensor, &b.mean);

@@ -1732,6 +1732,9 @@ where
     M: Dynamics<NX, NU>,
     S: Observation<NX>,
 {
+    if let Some(why) = model.sensor().singularity(x) {
+        return Err((t, why));
+    }
     let prior = model.predict(x_prev, u, p_prev);
     if !prior.iter().all(|v| v.is_finite()) {
         return Err((t, "prior covariance".into()));
