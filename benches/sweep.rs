@@ -1,19 +1,26 @@
 //! Solves paper-car at each K given on the command line (default the K
 //! sweep 20 40 80 160 320, dt = 4 / K) and prints one JSON line per K:
 //! iterations, objective, the best wall time over `--repeat N` solves
-//! (default 5), and time per iteration. Used by `benches/peers/compare.py`.
+//! (default 5), time per iteration and the process's peak resident memory
+//! (Linux `VmHWM`). Used by `benches/peers/compare.py`.
 //!
-//! `cargo bench --bench sweep -- [--repeat N] [K ...]`
+//! `cargo bench --bench sweep -- [--repeat N] [--isolate] [K ...]`
+//!
+//! With `--isolate` each K runs in a child process of its own, so that the
+//! peak memory is that K's alone (the long-horizon table of the README:
+//! `cargo bench --bench sweep -- --isolate --repeat 1 250 500 1000 2000`).
 use tlqg::paper_car;
 use tlqg::solve::{Settings, solve};
 
 fn main() {
     let mut repeat = 5usize;
+    let mut isolate = false;
     let mut ks = Vec::new();
     let mut args = std::env::args().skip(1);
     while let Some(a) = args.next() {
         match a.as_str() {
             "--repeat" => repeat = args.next().and_then(|v| v.parse().ok()).unwrap_or(5).max(1),
+            "--isolate" => isolate = true,
             s if s.starts_with("--") => {}
             s => ks.push(s.parse::<usize>().expect("K must be a positive integer")),
         }
@@ -21,11 +28,27 @@ fn main() {
     if ks.is_empty() {
         ks = vec![20, 40, 80, 160, 320];
     }
+    if isolate {
+        let exe = std::env::current_exe().expect("own executable");
+        for k in ks {
+            let out = std::process::Command::new(&exe)
+                .args(["--repeat", &repeat.to_string(), &k.to_string()])
+                .output()
+                .expect("child runs");
+            print!("{}", String::from_utf8_lossy(&out.stdout));
+        }
+        return;
+    }
+    // Long horizons need more than the default minute.
+    let settings = Settings {
+        max_time: std::time::Duration::from_secs(3600),
+        ..Settings::default()
+    };
     for k in ks {
         let problem = paper_car::problem(1.0, k).expect("valid paper-car");
         let mut best = None::<tlqg::solve::Plan<3, 2>>;
         for _ in 0..repeat {
-            let plan = solve(&problem, &Settings::default()).expect("solve runs");
+            let plan = solve(&problem, &settings).expect("solve runs");
             if best
                 .as_ref()
                 .is_none_or(|b| plan.timings.total < b.timings.total)
@@ -44,7 +67,18 @@ fn main() {
             "time_per_iteration_s": p.timings.total / p.iterations.max(1) as f64,
             "evaluation_s": p.timings.evaluation,
             "subproblem_s": p.timings.subproblem,
+            "peak_rss_kb": peak_rss_kb(),
         });
         println!("{line}");
     }
+}
+
+/// Peak resident memory of this process in kB (`VmHWM`), where the system
+/// reports it.
+fn peak_rss_kb() -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmHWM:"))
+        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
 }

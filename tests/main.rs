@@ -2,5 +2,6 @@
 
 mod cli;
 mod exec;
+mod hardening;
 mod policy;
 mod solver;
