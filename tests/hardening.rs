@@ -620,3 +620,143 @@ fn plans_and_statistics_are_bit_identical_across_runs_and_threads() {
     assert_eq!(one.cost_mean.to_bits(), two.cost_mean.to_bits());
     let _: SVector<f64, 3> = first.states[0];
 }
+
+// ------------------------------------------------- library entry points
+
+/// The library's entry points reject what the scenario files reject, with
+/// an error that names the quantity.
+#[test]
+fn library_entry_points_validate_like_the_cli() {
+    let model = || paper_car::belief_model(1.0).unwrap();
+    let cost = || CostSum::paper(Matrix2::identity() * 0.02);
+    let base = || {
+        Problem::builder(model(), cost())
+            .horizon(40)
+            .start(paper_car::start())
+            .goal(paper_car::goal(), 0.1)
+            .control_radius(1.5)
+    };
+    let nan = f64::NAN;
+    let cases: Vec<(&str, String)> = vec![
+        (
+            "start",
+            base()
+                .start(Vector3::new(nan, 0.0, 0.0))
+                .build()
+                .unwrap_err()
+                .to_string(),
+        ),
+        (
+            "goal",
+            base()
+                .goal(Vector3::new(3.0, f64::INFINITY, 0.0), 0.1)
+                .build()
+                .unwrap_err()
+                .to_string(),
+        ),
+        (
+            "goal radius",
+            base()
+                .goal(paper_car::goal(), -0.1)
+                .build()
+                .unwrap_err()
+                .to_string(),
+        ),
+        (
+            "control radius",
+            base().control_radius(0.0).build().unwrap_err().to_string(),
+        ),
+        (
+            "keep-out",
+            base()
+                .keep_out([2.4, 0.1], nan)
+                .build()
+                .unwrap_err()
+                .to_string(),
+        ),
+        (
+            "W_u",
+            Problem::builder(model(), CostSum::paper(Matrix2::identity() * nan))
+                .horizon(40)
+                .start(paper_car::start())
+                .build()
+                .unwrap_err()
+                .to_string(),
+        ),
+        (
+            "eps",
+            BeliefModel::new(
+                Unicycle { dt: 0.1 },
+                RangeBearing::new(paper_car::LANDMARKS.to_vec(), 0.01, 0.1),
+                Noise::diagonal(nan, [0.01; 3], [0.01; 3]),
+            )
+            .unwrap_err()
+            .to_string(),
+        ),
+        (
+            "process",
+            BeliefModel::new(
+                Unicycle { dt: 0.1 },
+                RangeBearing::new(paper_car::LANDMARKS.to_vec(), 0.01, 0.1),
+                Noise::diagonal(1.0, [0.01; 3], [0.01, -0.01, 0.01]),
+            )
+            .unwrap_err()
+            .to_string(),
+        ),
+        (
+            "landmark",
+            BeliefModel::new(
+                Unicycle { dt: 0.1 },
+                RangeBearing::new(vec![[nan, 0.0]], 0.01, 0.1),
+                Noise::diagonal(1.0, [0.01; 3], [0.01; 3]),
+            )
+            .unwrap_err()
+            .to_string(),
+        ),
+        (
+            "tol_primal",
+            solve(
+                &paper_car::problem(1.0, 40).unwrap(),
+                &Settings {
+                    tol_primal: nan,
+                    ..Settings::default()
+                },
+            )
+            .unwrap_err()
+            .to_string(),
+        ),
+    ];
+    for (what, message) in &cases {
+        assert!(
+            message.to_lowercase().contains(&what.to_lowercase()),
+            "{what}: {message}"
+        );
+    }
+    // The policy and the executor check their inputs too.
+    let problem = paper_car::problem(1.0, 40).unwrap();
+    let plan = solve(&problem, &Settings::default()).unwrap();
+    let err = Policy::for_plan(
+        problem.model().dynamics(),
+        &plan,
+        &(nalgebra::Matrix3::identity() * nan),
+        &(Matrix2::identity() * 0.02),
+    )
+    .unwrap_err();
+    assert!(err.to_string().contains("W_x"), "{err}");
+    let policy = paper_car::policy(&problem, &plan).unwrap();
+    let err = monte_carlo(
+        &problem,
+        &plan,
+        &policy,
+        &McSettings {
+            runs: 0,
+            seed: 1,
+            sim: SimSettings::default(),
+        },
+    )
+    .unwrap_err();
+    assert!(err.to_string().contains("runs"), "{err}");
+    let mut short = plan.clone();
+    short.controls.pop();
+    assert!(simulate(&problem, &short, &policy, &SimSettings::default(), 1).is_err());
+}
