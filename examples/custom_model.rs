@@ -109,8 +109,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         st.terminal_distance_mean,
         100.0 * st.keep_out_rate
     );
-    // The plan satisfies every constraint; on this model the solver may stop
-    // at the optimum without certifying it (see the project notes).
+    assert!(plan.status.is_converged(), "{}", plan.status);
     assert!(plan.residuals.primal_inf <= 1e-6, "{}", plan.status);
     Ok(())
 }

@@ -378,12 +378,8 @@ fn bad_input_gives_errors_that_name_the_item() {
     let e = model
         .rollout(&Vector3::new(1.2, 0.4, 0.0), &[Vector2::new(0.0, 0.0)])
         .unwrap_err();
-    assert!(
-        matches!(
-            e,
-            ModelError::NonFiniteEvaluation { step: 1, .. }
-                | ModelError::DegenerateMeasurement { step: 1, .. }
-        ),
-        "{e}"
+    assert_eq!(
+        err(e),
+        "at step 1: range-bearing sensor: the position (1.2, 0.4) is on landmark 0 at (1.2, 0.4) (range 0e0: the bearing is undefined there)"
     );
 }

@@ -30,7 +30,8 @@ pub struct Settings {
     pub tol_primal: f64,
     /// Tolerance on the largest entry of the Lagrangian gradient. Default `1e-6`.
     pub tol_dual: f64,
-    /// Tolerance on the largest complementarity product. Default `1e-7`.
+    /// Tolerance on the largest complementarity product (multiplier times
+    /// slack). Default `1e-6` (IPOPT's absolute `compl_inf_tol` is `1e-4`).
     pub tol_compl: f64,
     /// Hessian of the subproblems. Default [`HessianMode::Exact`].
     pub hessian: HessianMode,
@@ -60,7 +61,7 @@ impl Default for Settings {
             max_time: Duration::from_secs(60),
             tol_primal: 1e-8,
             tol_dual: 1e-6,
-            tol_compl: 1e-7,
+            tol_compl: 1e-6,
             hessian: HessianMode::Exact,
             penalty_init: 10.0,
             armijo: 1e-4,
