@@ -3,6 +3,8 @@
 //! Exit codes: 0 success; 1 the solver did not converge (the outputs are
 //! still written, marked with the status); 2 bad input.
 
+#![forbid(unsafe_code)]
+
 use clap::{Parser, Subcommand};
 use serde_json::{Value, json};
 use std::path::{Path, PathBuf};

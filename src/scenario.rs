@@ -95,6 +95,7 @@ struct TaskSection {
     start: S<Vec<f64>>,
     goal: S<Vec<f64>>,
     goal_radius: S<f64>,
+    goal_margin: Option<S<f64>>,
     horizon: S<i64>,
     control_radius: S<f64>,
     control_weight: S<Vec<f64>>,
@@ -105,6 +106,7 @@ struct TaskSection {
 struct KeepOutSection {
     center: S<[f64; 2]>,
     radius: S<f64>,
+    margin: Option<S<f64>>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -547,6 +549,20 @@ where
     let start = vector::<NX>(cx, "task.start", &task.start, false, &what_x)?;
     let goal = vector::<NX>(cx, "task.goal", &task.goal, false, &what_x)?;
     let goal_radius = positive(cx, "task.goal_radius", &task.goal_radius)?;
+    let goal_margin = match &task.goal_margin {
+        Some(v) => {
+            let m = non_negative(cx, "task.goal_margin", v)?;
+            if m >= goal_radius {
+                return Err(cx.err(
+                    &v.span(),
+                    "task.goal_margin",
+                    &format!("{m} must be below goal_radius ({goal_radius})"),
+                ));
+            }
+            m
+        }
+        None => 0.0,
+    };
     let horizon = count(cx, "task.horizon", &task.horizon, 1)?;
     if horizon > MAX_HORIZON {
         return Err(cx.err(
@@ -578,6 +594,7 @@ where
         .horizon(horizon)
         .start(start)
         .goal(goal, goal_radius)
+        .goal_margin(goal_margin)
         .control_radius(control_radius);
     for (j, z) in f.keep_out.iter().enumerate() {
         let zr = z.get_ref();
@@ -589,7 +606,11 @@ where
                 "a coordinate is not finite",
             ));
         }
-        builder = builder.keep_out(*zr.center.get_ref(), r);
+        let margin = match &zr.margin {
+            Some(v) => non_negative(cx, &format!("keep_out[{j}].margin"), v)?,
+            None => 0.0,
+        };
+        builder = builder.keep_out_with_margin(*zr.center.get_ref(), r, margin);
     }
     let problem = builder.build().map_err(|e| {
         let (span, field) = match &e {

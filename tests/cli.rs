@@ -119,6 +119,24 @@ fn malformed_scenarios_are_rejected_with_the_field_and_line() {
             &["task.start", "has 2 entries", "unicycle state has 3"],
         ),
         (
+            "goal margin beyond the radius",
+            "goal_radius = 0.1",
+            "goal_radius = 0.1\ngoal_margin = 0.1",
+            &["task.goal_margin", "must be below goal_radius"],
+        ),
+        (
+            "negative zone margin",
+            "radius = 0.4",
+            "radius = 0.4\nmargin = -0.1",
+            &["keep_out[0].margin", "must not be negative"],
+        ),
+        (
+            "huge horizon",
+            "horizon = 40",
+            "horizon = 1000000000",
+            &["task.horizon", "at most 100000"],
+        ),
+        (
             "nan",
             "dt = 0.1",
             "dt = nan",

@@ -1,11 +1,11 @@
 //! Execution: EKF, closed loop, replanning, Monte Carlo.
 
-use nalgebra::{DMatrix, DVector, SVector, Vector2, Vector3};
-use tlqg::model::{BeliefModel, DoubleIntegrator, LinearSensor, Noise};
+use nalgebra::{DMatrix, DVector, Matrix2, SVector, Vector2, Vector3};
+use tlqg::model::{BeliefModel, CostSum, DoubleIntegrator, LinearSensor, Noise};
 use tlqg::paper_car;
 use tlqg::solve::{
-    Belief, Ekf, ExecError, Kick, McSettings, Plan, Policy, ReplanRule, Settings, SimSettings,
-    monte_carlo, monte_carlo_observed, simulate, solve, wrap_angle,
+    Belief, Ekf, ExecError, Kick, McSettings, Plan, Policy, Problem, ReplanRule, Settings,
+    SimSettings, monte_carlo, monte_carlo_observed, simulate, solve, wrap_angle,
 };
 
 fn planned(eps: f64) -> (Plan<3, 2>, Policy<3, 2>) {
@@ -306,4 +306,78 @@ fn separation_trend_at_small_n() {
     assert!(small.stats.error_skewness.abs() < 0.3);
     assert!(small.tube_exit < big.tube_exit);
     assert!(small.scaled_log_exit < 0.0);
+}
+
+/// With back-off margins the plan ends inside the goal ball and keeps off
+/// the zone's edge, so most closed-loop runs end in the true ball and stay
+/// out of the true zone (the statistics count the true sets).
+#[test]
+fn back_off_margins_put_most_runs_in_the_goal_ball() {
+    let eps = 0.25;
+    let build = |goal_margin: f64, zone_margin: f64| {
+        Problem::builder(
+            paper_car::belief_model(eps).unwrap(),
+            CostSum::paper(Matrix2::identity() * 0.02),
+        )
+        .horizon(40)
+        .start(paper_car::start())
+        .goal(paper_car::goal(), 0.1)
+        .goal_margin(goal_margin)
+        .control_radius(1.5)
+        .keep_out_with_margin(paper_car::KEEP_OUT.0, paper_car::KEEP_OUT.1, zone_margin)
+        .build()
+        .unwrap()
+    };
+    let stats = |problem: &tlqg::paper_car::PaperCar| {
+        let plan = solve(problem, &Settings::default()).unwrap();
+        assert!(plan.status.is_converged(), "{}", plan.status);
+        let policy = paper_car::policy(problem, &plan).unwrap();
+        let st = monte_carlo(
+            problem,
+            &plan,
+            &policy,
+            &McSettings {
+                runs: 2000,
+                seed: 3,
+                sim: SimSettings::default(),
+            },
+        )
+        .unwrap();
+        (plan, st)
+    };
+    let (plain, st0) = stats(&build(0.0, 0.0));
+    let (backed, st1) = stats(&build(0.08, 0.08));
+    // The plan's terminal state is 0.08 inside the ball (the planned
+    // constraint is active), and 0.08 outside the zone at its closest.
+    let xk = backed.states[40];
+    assert!(((xk - paper_car::goal()).norm() - 0.02).abs() < 1e-6);
+    let closest = backed
+        .states
+        .iter()
+        .skip(1)
+        .map(|x| (x[0] - 2.4).hypot(x[1] - 0.1))
+        .fold(f64::INFINITY, f64::min);
+    assert!((closest - 0.48).abs() < 1e-6, "closest {closest}");
+    // Measured (2000 runs): 43% in the ball and 55% entering the zone
+    // without margins, 95% and 3% with them, for a 9% higher nominal cost.
+    assert!(st0.goal_rate < 0.6 && st0.keep_out_rate > 0.4, "{st0:?}");
+    assert!(st1.goal_rate > 0.9, "goal rate {}", st1.goal_rate);
+    assert!(
+        st1.keep_out_rate < 0.06,
+        "keep-out rate {}",
+        st1.keep_out_rate
+    );
+    assert!(backed.objective > plain.objective);
+    // A margin must leave a ball: it is checked.
+    let err = Problem::builder(
+        paper_car::belief_model(eps).unwrap(),
+        CostSum::paper(Matrix2::identity() * 0.02),
+    )
+    .horizon(40)
+    .start(paper_car::start())
+    .goal(paper_car::goal(), 0.1)
+    .goal_margin(0.1)
+    .build()
+    .unwrap_err();
+    assert!(err.to_string().contains("goal margin"), "{err}");
 }

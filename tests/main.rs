@@ -1,5 +1,7 @@
 //! Cross-crate integration tests, one test binary with a module per feature.
 
+#![forbid(unsafe_code)]
+
 mod cli;
 mod exec;
 mod hardening;

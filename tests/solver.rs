@@ -378,3 +378,50 @@ fn converges_across_noise_scales() {
         assert!((rederive(&problem, &plan) - plan.objective).abs() < 1e-9);
     }
 }
+
+/// A zone across the straight path that the default guess cannot get
+/// around (radius 0.8 instead of 0.4): `solve` retries from detour guesses
+/// on either side and converges.
+#[test]
+fn a_zone_across_the_path_is_passed_by_a_detour_retry() {
+    let problem = Problem::builder(
+        paper_car::belief_model(1.0).unwrap(),
+        CostSum::paper(Matrix2::identity() * 0.02),
+    )
+    .horizon(40)
+    .start(paper_car::start())
+    .goal(paper_car::goal(), 0.1)
+    .control_radius(1.5)
+    .keep_out([2.4, 0.1], 0.8)
+    .build()
+    .unwrap();
+    let plain = solve_with(
+        &problem,
+        &Settings::default(),
+        InitialGuess::Default,
+        &mut (),
+        &mut tlqg::solve::ClarabelBackend::default(),
+    )
+    .unwrap();
+    let plan = solve(&problem, &Settings::default()).unwrap();
+    assert_eq!(plan.status, Status::Converged, "{}", plan.status);
+    assert!(plan.residuals.primal_inf <= 1e-8);
+    let closest = plan.residuals.keep_out_margin[0]
+        .iter()
+        .copied()
+        .fold(f64::INFINITY, f64::min);
+    assert!(closest > -1e-8, "{closest}");
+    assert!((rederive(&problem, &plan) - plan.objective).abs() < 1e-9);
+    // Measured: from u = 0 alone the solve ends locally infeasible, stuck
+    // in front of the zone.
+    assert!(!plain.status.is_converged(), "{}", plain.status);
+    // The detour guesses go round the zone on either side.
+    for side in [1.0, -1.0] {
+        let path = tlqg::solve::detour_guess(&problem, side).unwrap();
+        assert_eq!(path.len(), 41);
+        assert!(
+            path.iter()
+                .all(|x| (x[0] - 2.4).hypot(x[1] - 0.1) >= 0.8 - 1e-12)
+        );
+    }
+}

@@ -5,22 +5,48 @@ use nalgebra::SVector;
 use tlqg_model::{BeliefModel, Cost, Dynamics, Observation, Scalar};
 
 /// The goal ball `|x_K - x_g|_2 <= r_g` (problem.md; on the whole state).
+///
+/// With a back-off `margin` the planner asks for `|x^p_K - x_g| <= r_g -
+/// margin`, so that the nominal plan ends inside the ball rather than on its
+/// boundary; execution statistics still count the true ball `r_g`. The
+/// default margin is 0 (problem.md's Problem 2).
 #[derive(Clone, Debug, PartialEq)]
 pub struct GoalBall<const NX: usize> {
     /// Goal state `x_g`.
     pub center: SVector<f64, NX>,
     /// Radius `r_g > 0`.
     pub radius: f64,
+    /// Back-off of the planned terminal state, `0 <= margin < r_g`.
+    pub margin: f64,
+}
+
+impl<const NX: usize> GoalBall<NX> {
+    /// The radius the planner enforces, `r_g - margin`.
+    pub fn planned_radius(&self) -> f64 {
+        self.radius - self.margin
+    }
 }
 
 /// A circular keep-out zone `|p(x_t) - o|_2 >= rho` for `t = 1..K`, with `p`
 /// the model's planar position.
+///
+/// With a back-off `margin` the planner keeps `rho + margin` away;
+/// execution statistics count entries into the true zone `rho`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct KeepOut {
     /// Centre `o`.
     pub center: [f64; 2],
     /// Radius `rho > 0`.
     pub radius: f64,
+    /// Back-off of the planned positions, `>= 0`.
+    pub margin: f64,
+}
+
+impl KeepOut {
+    /// The radius the planner keeps away from, `rho + margin`.
+    pub fn planned_radius(&self) -> f64 {
+        self.radius + self.margin
+    }
 }
 
 /// Box bounds `lower <= v <= upper` (use infinities for open sides).
@@ -168,6 +194,13 @@ where
             if !(g.radius.is_finite() && g.radius > 0.0) {
                 return Err(invalid("goal radius", g.radius, "positive and finite"));
             }
+            if !(g.margin.is_finite() && g.margin >= 0.0 && g.margin < g.radius) {
+                return Err(invalid(
+                    "goal margin",
+                    g.margin,
+                    format!("finite, at least 0 and below the goal radius {}", g.radius),
+                ));
+            }
         }
         if let Some(r) = self.control_radius
             && !(r.is_finite() && r > 0.0)
@@ -196,6 +229,13 @@ where
                     format!("keep-out zone {j} radius"),
                     z.radius,
                     "positive and finite",
+                ));
+            }
+            if !(z.margin.is_finite() && z.margin >= 0.0) {
+                return Err(invalid(
+                    format!("keep-out zone {j} margin"),
+                    z.margin,
+                    "finite and at least 0",
                 ));
             }
             let (ix, iy) = self.position.expect("checked above");
@@ -227,7 +267,8 @@ where
                 .dynamics()
                 .max_travel(&self.start, self.horizon, r_u)
         {
-            let d = (g.center[ix] - self.start[ix]).hypot(g.center[iy] - self.start[iy]) - g.radius;
+            let d = (g.center[ix] - self.start[ix]).hypot(g.center[iy] - self.start[iy])
+                - g.planned_radius();
             if d > reach {
                 return Err(SolveError::GoalOutOfReach {
                     distance: d,
@@ -302,6 +343,7 @@ fn check_box<const N: usize>(
 pub struct ProblemBuilder<M, S, C, G, const NX: usize, const NU: usize> {
     p: Problem<M, S, C, G, NX, NU>,
     start_set: bool,
+    goal_margin_without_goal: bool,
 }
 
 impl<M: Dynamics<NX, NU>, S, C, const NX: usize, const NU: usize>
@@ -329,6 +371,7 @@ impl<M: Dynamics<NX, NU>, S, C, const NX: usize, const NU: usize>
                 position,
             },
             start_set: false,
+            goal_margin_without_goal: false,
         }
     }
 }
@@ -353,7 +396,22 @@ where
     }
     /// Goal ball `|x_K - x_g| <= r_g`.
     pub fn goal(mut self, center: SVector<f64, NX>, radius: f64) -> Self {
-        self.p.goal = Some(GoalBall { center, radius });
+        let margin = self.p.goal.as_ref().map_or(0.0, |g| g.margin);
+        self.p.goal = Some(GoalBall {
+            center,
+            radius,
+            margin,
+        });
+        self
+    }
+    /// Back-off of the goal ball (see [`GoalBall`]): the plan ends at least
+    /// `margin` inside it. Call after [`goal`](Self::goal).
+    pub fn goal_margin(mut self, margin: f64) -> Self {
+        if let Some(g) = &mut self.p.goal {
+            g.margin = margin;
+        } else {
+            self.goal_margin_without_goal = true;
+        }
         self
     }
     /// Control ball `|u_t| <= r_u` for every `t`.
@@ -362,8 +420,17 @@ where
         self
     }
     /// Adds a circular keep-out zone.
-    pub fn keep_out(mut self, center: [f64; 2], radius: f64) -> Self {
-        self.p.keep_out.push(KeepOut { center, radius });
+    pub fn keep_out(self, center: [f64; 2], radius: f64) -> Self {
+        self.keep_out_with_margin(center, radius, 0.0)
+    }
+    /// Adds a circular keep-out zone that the plan keeps `margin` away from
+    /// (see [`KeepOut`]).
+    pub fn keep_out_with_margin(mut self, center: [f64; 2], radius: f64, margin: f64) -> Self {
+        self.p.keep_out.push(KeepOut {
+            center,
+            radius,
+            margin,
+        });
         self
     }
     /// Box bounds on every state `x_1..x_K`.
@@ -402,6 +469,7 @@ where
                 position: p.position,
             },
             start_set: self.start_set,
+            goal_margin_without_goal: self.goal_margin_without_goal,
         }
     }
 
@@ -411,6 +479,13 @@ where
     pub fn build(self) -> Result<Problem<M, S, C, G, NX, NU>, SolveError> {
         if !self.start_set {
             return Err(invalid("start", "missing", "given with .start(x0)"));
+        }
+        if self.goal_margin_without_goal {
+            return Err(invalid(
+                "goal margin",
+                "given without a goal",
+                "set after .goal(..)",
+            ));
         }
         if let Some((ix, iy)) = self.p.position
             && (ix >= NX || iy >= NX)

@@ -33,9 +33,20 @@ pub enum InitialGuess<'a, const NX: usize, const NU: usize> {
     /// A previous plan of the same horizon: its controls and states
     /// (primal) and its multipliers (dual).
     Warm(&'a Plan<NX, NU>),
+    /// States `x_0..x_K` (the first is replaced by the start) with `u = 0`;
+    /// they need not satisfy the dynamics (the solver closes the gaps), so
+    /// a geometric path is a valid guess.
+    States(&'a [SVector<f64, NX>]),
 }
 
-/// Solves `problem` from problem.md's default guess.
+/// Solves `problem` from problem.md's default guess `u = 0`. If that does
+/// not converge (other than by the time limit) and the problem has keep-out
+/// zones and a goal, it tries again, within the same wall-time limit, from
+/// two detour guesses (straight to the goal, bent around
+/// every zone in the way on one side, then on the other: the default guess
+/// cannot choose a side of a zone that lies across the straight path) and
+/// returns the best plan: converged before feasible before the rest, then
+/// the lowest objective.
 pub fn solve<M, S, C, G, const NX: usize, const NU: usize>(
     problem: &Problem<M, S, C, G, NX, NU>,
     settings: &Settings,
@@ -52,13 +63,157 @@ where
     } else {
         &mut ()
     };
-    solve_with(
+    let t0 = Instant::now();
+    let first = solve_with(
         problem,
         settings,
         InitialGuess::Default,
         obs,
         &mut ClarabelBackend::default(),
+    )?;
+    if first.status.is_converged() || matches!(first.status, Status::TimeLimit) {
+        return Ok(first);
+    }
+    let mut best: Option<Plan<NX, NU>> = None;
+    for side in [1.0, -1.0] {
+        // The retries share the wall-time limit with the first solve.
+        let Some(left) = settings.max_time.checked_sub(t0.elapsed()) else {
+            break;
+        };
+        let settings = &Settings {
+            max_time: left,
+            ..settings.clone()
+        };
+        let Some(path) = detour_guess(problem, side) else {
+            break;
+        };
+        let Some(controls) = track(problem, &path) else {
+            continue;
+        };
+        let Ok(plan) = solve_with(
+            problem,
+            settings,
+            InitialGuess::Controls(&controls),
+            obs,
+            &mut ClarabelBackend::default(),
+        ) else {
+            continue;
+        };
+        if rank(&plan, settings)
+            > best
+                .as_ref()
+                .map_or(rank(&first, settings), |b| rank(b, settings))
+        {
+            best = Some(plan);
+        }
+    }
+    Ok(best.unwrap_or(first))
+}
+
+/// Orders plans: converged before feasible before the rest, then by
+/// objective (lower first).
+fn rank<const NX: usize, const NU: usize>(plan: &Plan<NX, NU>, settings: &Settings) -> (u8, f64) {
+    let class = if plan.status.is_converged() {
+        2
+    } else if plan.residuals.primal_inf <= settings.tol_primal {
+        1
+    } else {
+        0
+    };
+    (class, -plan.objective)
+}
+
+/// Controls that make the model follow `path` (time-varying LQR around the
+/// path with `u = 0`, saturated at the control ball and bounds), or `None`
+/// where the model is not finite.
+fn track<M, S, C, G, const NX: usize, const NU: usize>(
+    problem: &Problem<M, S, C, G, NX, NU>,
+    path: &[SVector<f64, NX>],
+) -> Option<Vec<SVector<f64, NU>>>
+where
+    M: Dynamics<NX, NU>,
+{
+    let f = problem.model().dynamics();
+    let zeros = vec![SVector::<f64, NU>::zeros(); path.len() - 1];
+    let policy = crate::Policy::lqr(
+        f,
+        path,
+        &zeros,
+        &SMatrix::identity(),
+        &(SMatrix::identity() * 1e-2),
     )
+    .ok()?;
+    let mut x = *problem.start();
+    let mut us = Vec::with_capacity(zeros.len());
+    for t in 0..zeros.len() {
+        let mut u = policy.control(t, &x);
+        if let Some(r) = problem.control_radius() {
+            let n = u.norm();
+            if n > r {
+                u *= r / n;
+            }
+        }
+        if let Some(b) = problem.control_bounds() {
+            for i in 0..NU {
+                u[i] = u[i].clamp(b.lower[i], b.upper[i]);
+            }
+        }
+        x = f.step(&x, &u);
+        if !x.iter().chain(u.iter()).all(|v| v.is_finite()) {
+            return None;
+        }
+        us.push(u);
+    }
+    Some(us)
+}
+
+/// A state path from the start to the goal centre: linear in every
+/// component, with the positions that fall inside a (planned) keep-out zone
+/// pushed out sideways, on the `side` (+1 left, -1 right) of the straight
+/// line. `None` without a goal, zones or a planar position.
+pub fn detour_guess<M, S, C, G, const NX: usize, const NU: usize>(
+    problem: &Problem<M, S, C, G, NX, NU>,
+    side: f64,
+) -> Option<Vec<SVector<f64, NX>>> {
+    let g = problem.goal()?;
+    let (ix, iy) = problem.position_indices()?;
+    if problem.keep_out().is_empty() {
+        return None;
+    }
+    let k = problem.horizon();
+    let x0 = *problem.start();
+    let (dx, dy) = (g.center[ix] - x0[ix], g.center[iy] - x0[iy]);
+    let len = dx.hypot(dy);
+    // Left normal of the straight line (any unit vector if start = goal).
+    let (nx, ny) = if len > 0.0 {
+        (-dy / len, dx / len)
+    } else {
+        (0.0, 1.0)
+    };
+    let path = (0..=k)
+        .map(|t| {
+            let s = t as f64 / k as f64;
+            let mut x = x0 + (g.center - x0) * s;
+            for z in problem.keep_out() {
+                let r = z.planned_radius() * 1.05;
+                let (px, py) = (x[ix] - z.center[0], x[iy] - z.center[1]);
+                // Offset of the point from the centre across the line.
+                let across = px * nx + py * ny;
+                let along = px * ny - py * nx;
+                if along.abs() < r {
+                    let need = (r * r - along * along).sqrt();
+                    let to = side * need;
+                    if (side > 0.0 && across < to) || (side < 0.0 && across > to) {
+                        let shift = to - across;
+                        x[ix] += shift * nx;
+                        x[iy] += shift * ny;
+                    }
+                }
+            }
+            x
+        })
+        .collect();
+    Some(path)
 }
 
 /// Solves `problem` from `guess`, reporting to `observer`, with the conic
@@ -236,6 +391,26 @@ where
                     });
                 }
                 (c.to_vec(), None, None)
+            }
+            InitialGuess::States(xs) => {
+                if xs.len() != k + 1 {
+                    return Err(SolveError::Guess {
+                        what: "states".into(),
+                        expected: k + 1,
+                        got: xs.len(),
+                    });
+                }
+                for (t, xt) in xs.iter().enumerate() {
+                    for i in 0..NX {
+                        if !xt[i].is_finite() {
+                            return Err(SolveError::InitialGuess(ModelError::NonFinite {
+                                what: format!("initial state x[{t}][{i}]"),
+                                value: xt[i],
+                            }));
+                        }
+                    }
+                }
+                (vec![SVector::zeros(); k], Some(xs.to_vec()), None)
             }
             InitialGuess::Warm(plan) => {
                 if plan.controls.len() != k || plan.states.len() != k + 1 {
@@ -698,15 +873,15 @@ where
         if let Some(g) = &self.prob.goal {
             let z0 = self.y[l.goal_row()];
             let k = l.k;
-            if active(z0) && (self.it.x[k] - g.center).norm() >= g.radius * (1.0 - NEAR) {
+            if active(z0) && (self.it.x[k] - g.center).norm() >= g.planned_radius() * (1.0 - NEAR) {
                 let v = (0..NX)
                     .map(|i| (l.col_x(k) + i, xo + i, self.it.x[k][i] - g.center[i]))
                     .collect();
                 augs.push(Aug::Ball {
                     row: l.goal_row(),
                     t: k,
-                    kappa: 0.9 * z0 / g.radius,
-                    radius: g.radius,
+                    kappa: 0.9 * z0 / g.planned_radius(),
+                    radius: g.planned_radius(),
                     v,
                 });
             }
@@ -767,9 +942,10 @@ where
                 break b;
             }
             if self.mu >= 1e10 {
-                return Err(non_finite(
-                    "reduced Hessian (not positive definite for any regularisation)",
-                    0,
+                // Typically multipliers grown without bound while the
+                // iterate is stuck infeasible.
+                return Err(Status::SubproblemFailed(
+                    "the reduced Hessian is not positive definite for any regularisation up to 1e10 (multipliers have grown without bound)".into(),
                 ));
             }
             self.mu = (self.mu * 10.0).max(1e-6);
@@ -1141,7 +1317,7 @@ where
         self.gaps = gaps;
         if let Some(g) = &self.prob.goal {
             let r = l.goal_row();
-            self.b[r] = g.radius;
+            self.b[r] = g.planned_radius();
             for i in 0..NX {
                 self.b[r + 1 + i] = it.x[l.k][i] - g.center[i];
             }
@@ -1777,7 +1953,7 @@ where
             let _ = jz;
             let (ix, iy) = prob.position.expect("validated");
             let d = (it.x[t][ix] - z.center[0]).hypot(it.x[t][iy] - z.center[1]);
-            let g = (z.radius - d).max(0.0);
+            let g = (z.planned_radius() - d).max(0.0);
             viol += g;
             worst = worst.max(g);
         }
@@ -1814,7 +1990,7 @@ where
     }
     j += prob.cost.terminal(&it.x[k], &it.p[k]);
     if let Some(g) = &prob.goal {
-        let v = ((it.x[k] - g.center).norm() - g.radius).max(0.0);
+        let v = ((it.x[k] - g.center).norm() - g.planned_radius()).max(0.0);
         viol += v;
         worst = worst.max(v);
     }
@@ -1848,7 +2024,7 @@ where
         r.covariance = r.covariance.max((post - it.p[t]).amax());
     }
     if let Some(g) = &prob.goal {
-        r.goal_margin = Some(g.radius - (it.x[k] - g.center).norm());
+        r.goal_margin = Some(g.planned_radius() - (it.x[k] - g.center).norm());
     }
     if let Some(ru) = prob.control_radius {
         r.control_margin = it.u.iter().map(|u| ru - u.norm()).collect();
@@ -1860,7 +2036,8 @@ where
             .map(|z| {
                 (1..=k)
                     .map(|t| {
-                        (it.x[t][ix] - z.center[0]).hypot(it.x[t][iy] - z.center[1]) - z.radius
+                        (it.x[t][ix] - z.center[0]).hypot(it.x[t][iy] - z.center[1])
+                            - z.planned_radius()
                     })
                     .collect()
             })

@@ -290,7 +290,7 @@ where
             for (j, z) in self.p.keep_out.iter().enumerate() {
                 let dx = x[ix] - z.center[0];
                 let dy = x[iy] - z.center[1];
-                y[1 + j] = -(dx * dx + dy * dy).sqrt() + z.radius;
+                y[1 + j] = -(dx * dx + dy * dy).sqrt() + z.planned_radius();
             }
         }
         for i in 0..self.p.constraints.count() {
