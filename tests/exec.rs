@@ -328,10 +328,13 @@ fn back_off_margins_put_most_runs_in_the_goal_ball() {
         .build()
         .unwrap()
     };
-    let stats = |problem: &tlqg::paper_car::PaperCar| {
+    let stats_with = |problem: &tlqg::paper_car::PaperCar, open_loop: bool| {
         let plan = solve(problem, &Settings::default()).unwrap();
         assert!(plan.status.is_converged(), "{}", plan.status);
-        let policy = paper_car::policy(problem, &plan).unwrap();
+        let mut policy = paper_car::policy(problem, &plan).unwrap();
+        if open_loop {
+            policy.gains.iter_mut().for_each(|l| l.fill(0.0));
+        }
         let st = monte_carlo(
             problem,
             &plan,
@@ -345,6 +348,7 @@ fn back_off_margins_put_most_runs_in_the_goal_ball() {
         .unwrap();
         (plan, st)
     };
+    let stats = |problem: &tlqg::paper_car::PaperCar| stats_with(problem, false);
     let (plain, st0) = stats(&build(0.0, 0.0));
     let (backed, st1) = stats(&build(0.08, 0.08));
     // The plan's terminal state is 0.08 inside the ball (the planned
@@ -368,6 +372,11 @@ fn back_off_margins_put_most_runs_in_the_goal_ball() {
         st1.keep_out_rate
     );
     assert!(backed.objective > plain.objective);
+    // Without feedback the same plan misses (the filter and the gains
+    // matter). Measured: 47% open loop against 95% closed loop.
+    let (_, open) = stats_with(&build(0.08, 0.08), true);
+    eprintln!("open loop with margins: goal rate {}", open.goal_rate);
+    assert!(open.goal_rate < st1.goal_rate - 0.2, "open loop {}", open.goal_rate);
     // A margin must leave a ball: it is checked.
     let err = Problem::builder(
         paper_car::belief_model(eps).unwrap(),
