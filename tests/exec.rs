@@ -376,7 +376,11 @@ fn back_off_margins_put_most_runs_in_the_goal_ball() {
     // matter). Measured: 47% open loop against 95% closed loop.
     let (_, open) = stats_with(&build(0.08, 0.08), true);
     eprintln!("open loop with margins: goal rate {}", open.goal_rate);
-    assert!(open.goal_rate < st1.goal_rate - 0.2, "open loop {}", open.goal_rate);
+    assert!(
+        open.goal_rate < st1.goal_rate - 0.2,
+        "open loop {}",
+        open.goal_rate
+    );
     // A margin must leave a ball: it is checked.
     let err = Problem::builder(
         paper_car::belief_model(eps).unwrap(),

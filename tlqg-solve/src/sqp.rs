@@ -1401,7 +1401,7 @@ where
         let set = self.set;
         let (tol_dual, tol_compl, max_iter) = (set.tol_dual, set.tol_compl, set.max_iter);
         observer.init(self.lay.n, self.lay.rows);
-        let status;
+        let mut status;
         let mut iters = 0;
         let mut stall = 0usize;
         let mut last_primal = f64::INFINITY;
@@ -1410,6 +1410,10 @@ where
         let mut settled = 0usize;
         let mut settled_dual = f64::INFINITY;
         let mut restarted = false;
+        // A certified iterate whose last (small) step is being taken to
+        // polish it; restored if the step does not certify again.
+        let mut polish: Option<(Iterate<NX, NU>, Measures, Vec<f64>)> = None;
+        let mut polished_once = false;
         // The latest line search that met a non-finite model output: (iteration, step, what).
         let mut last_nonfinite: Option<(usize, usize, String)> = None;
         let t0 = Instant::now();
@@ -1438,8 +1442,20 @@ where
             };
             if self.meas.primal_inf <= set.tol_primal && dual_inf <= tol_dual && compl <= tol_compl
             {
+                if polished_once || iters >= max_iter || self.start.elapsed() >= set.max_time {
+                    status = Status::Converged;
+                    self.push_record(rec, observer);
+                    break;
+                }
+                // Certified: take one more (small) step, and keep the
+                // better-converged point if it certifies again.
+                polished_once = true;
+                polish = Some((self.it.clone(), self.meas, self.y.clone()));
+            } else if let Some(saved) = polish.take() {
+                // The polishing step did not certify: return the certified point.
+                self.restore(saved);
+                iters -= 1;
                 status = Status::Converged;
-                self.push_record(rec, observer);
                 break;
             }
             if iters >= max_iter {
@@ -1501,16 +1517,21 @@ where
             Self::unaugment_duals(&mut sol.z, &sol.x, &augs);
             // The subproblem's multipliers are the best estimate at this
             // iterate: if they satisfy the KKT conditions here, stop.
-            if self.meas.primal_inf <= set.tol_primal {
+            if self.meas.primal_inf <= set.tol_primal && polish.is_none() {
                 let keep = std::mem::replace(&mut self.y, sol.z.clone());
                 self.multipliers(&a);
                 let (dual_now, compl_now) = self.kkt(&a);
                 if dual_now <= tol_dual && compl_now <= tol_compl {
                     rec.dual_inf = dual_now;
                     rec.compl = compl_now;
-                    status = Status::Converged;
-                    self.push_record(rec, observer);
-                    break;
+                    if polished_once || iters + 1 >= max_iter {
+                        status = Status::Converged;
+                        self.push_record(rec, observer);
+                        break;
+                    }
+                    // Certified: take this step too (see above).
+                    polished_once = true;
+                    polish = Some((self.it.clone(), self.meas, self.y.clone()));
                 }
                 self.y = keep;
             }
@@ -1614,6 +1635,12 @@ where
                     iters += 1;
                     continue;
                 }
+                None if polish.is_some() => {
+                    self.restore(polish.take().expect("checked"));
+                    status = Status::Converged;
+                    self.push_record(rec, observer);
+                    break;
+                }
                 None => {
                     // No acceptable step: damp harder; while constraints are
                     // violated and the subproblem needs slacks, also weigh
@@ -1692,12 +1719,36 @@ where
             last_primal = self.meas.primal_inf;
             let te = Instant::now();
             if let Err(s) = self.eval_first() {
+                if let Some(saved) = polish.take() {
+                    self.restore(saved);
+                    iters -= 1;
+                    status = Status::Converged;
+                    break;
+                }
                 status = s;
                 break;
             }
             self.timings.evaluation += te.elapsed().as_secs_f64();
         }
+        if let Some(saved) = polish.take()
+            && !status.is_converged()
+        {
+            // Whatever stopped the polishing step, the saved point is certified.
+            self.restore(saved);
+            status = Status::Converged;
+        }
         self.finish(status, iters, observer)
+    }
+
+    /// Returns to a saved (certified) iterate with its multipliers.
+    fn restore(&mut self, (it, meas, y): (Iterate<NX, NU>, Measures, Vec<f64>)) {
+        self.it = it;
+        self.meas = meas;
+        let te = Instant::now();
+        // The iterate was evaluated before: this cannot fail.
+        let _ = self.eval_first();
+        self.timings.evaluation += te.elapsed().as_secs_f64();
+        self.y = y;
     }
 
     fn hard_multiplier_max(&self, z: &[f64]) -> f64 {
