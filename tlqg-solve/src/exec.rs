@@ -338,18 +338,7 @@ where
     let mut z = vec![0.0; nz];
     let mut err2 = (x - belief.mean).norm_squared();
     for t in 0..k {
-        let mut u = cur_policy.control(t - offset, &belief.mean);
-        if let Some(r) = problem.control_radius() {
-            let n = u.norm();
-            if n > r {
-                u *= r / n;
-            }
-        }
-        if let Some(b) = problem.control_bounds() {
-            for i in 0..NU {
-                u[i] = u[i].clamp(b.lower[i], b.upper[i]);
-            }
-        }
+        let u = problem.saturate(cur_policy.control(t - offset, &belief.mean));
         x = model.dynamics().step(&x, &u) + q_sqrt * gaussian::<NX>(&mut rng);
         for kick in settings.kicks.iter().filter(|kick| kick.step == t + 1) {
             x += kick.delta;

@@ -131,6 +131,22 @@ impl<M, S, C, G, const NX: usize, const NU: usize> Problem<M, S, C, G, NX, NU> {
     pub fn control_radius(&self) -> Option<f64> {
         self.control_radius
     }
+    /// `u` saturated as an actuator would: scaled onto the control ball,
+    /// then clamped to the control bounds.
+    pub fn saturate(&self, mut u: SVector<f64, NU>) -> SVector<f64, NU> {
+        if let Some(r) = self.control_radius {
+            let n = u.norm();
+            if n > r {
+                u *= r / n;
+            }
+        }
+        if let Some(b) = &self.control_bounds {
+            for i in 0..NU {
+                u[i] = u[i].clamp(b.lower[i], b.upper[i]);
+            }
+        }
+        u
+    }
     /// The keep-out zones.
     pub fn keep_out(&self) -> &[KeepOut] {
         &self.keep_out

@@ -146,18 +146,7 @@ where
     let mut x = *problem.start();
     let mut us = Vec::with_capacity(zeros.len());
     for t in 0..zeros.len() {
-        let mut u = policy.control(t, &x);
-        if let Some(r) = problem.control_radius() {
-            let n = u.norm();
-            if n > r {
-                u *= r / n;
-            }
-        }
-        if let Some(b) = problem.control_bounds() {
-            for i in 0..NU {
-                u[i] = u[i].clamp(b.lower[i], b.upper[i]);
-            }
-        }
+        let u = problem.saturate(policy.control(t, &x));
         x = f.step(&x, &u);
         if !x.iter().chain(u.iter()).all(|v| v.is_finite()) {
             return None;
@@ -1820,17 +1809,7 @@ where
                 };
                 u[i] += alpha * d[l.col_u(t) + i] - fb;
             }
-            if let Some(r) = self.prob.control_radius {
-                let n = u.norm();
-                if n > r {
-                    u *= r / n;
-                }
-            }
-            if let Some(b) = &self.prob.control_bounds {
-                for i in 0..NU {
-                    u[i] = u[i].clamp(b.lower[i], b.upper[i]);
-                }
-            }
+            u = self.prob.saturate(u);
             let gap = model.dynamics().step(&cur.x[t - 1], &cur.u[t - 1]) - cur.x[t];
             let x = model.dynamics().step(&it.x[t - 1], &u) - gap * (1.0 - alpha);
             if !x.iter().all(|v| v.is_finite()) {
