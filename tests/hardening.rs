@@ -479,6 +479,12 @@ fn noise_scales_from_1e_4_to_10_converge_or_say_why() {
                 plan.status
             );
             assert!(plan.status.to_string().len() > 10);
+            // Measured: the best plan returned is feasible at every eps.
+            assert!(
+                plan.residuals.primal_inf <= 1e-8,
+                "eps = {eps}: {:e}",
+                plan.residuals.primal_inf
+            );
         }
     }
     // Measured: every eps up to 2 converges (the small ones once the
