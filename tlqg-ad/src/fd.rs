@@ -10,11 +10,21 @@ pub struct FdOptions {
     /// Default `6e-6`, near the cube root of machine epsilon, which balances
     /// truncation and rounding error of central differences.
     pub rel_step: f64,
+    /// Richardson extrapolation of the central differences at `h` and
+    /// `h / 2`, `(4 D(h/2) - D(h)) / 3`: truncation error `O(h^4)` instead
+    /// of `O(h^2)`, for twice the evaluations. Default on: without it,
+    /// functions with large third derivatives (a bicycle's covariance step
+    /// after a few turns) show central-difference errors of `1e-5` that are
+    /// the differences' own, not the derivatives'.
+    pub richardson: bool,
 }
 
 impl Default for FdOptions {
     fn default() -> Self {
-        Self { rel_step: 6e-6 }
+        Self {
+            rel_step: 6e-6,
+            richardson: true,
+        }
     }
 }
 
@@ -36,15 +46,29 @@ pub fn fd_jacobian(
     let mut jac = DMatrix::zeros(m, n);
     let mut xp = x.to_vec();
     let (mut yp, mut ym) = (vec![0.0; m], vec![0.0; m]);
-    for j in 0..n {
-        let h = opts.step(x[j]);
+    let mut central = |xp: &mut Vec<f64>, j: usize, h: f64, col: &mut [f64]| {
         xp[j] = x[j] + h;
-        f(&xp, &mut yp);
+        f(xp, &mut yp);
         xp[j] = x[j] - h;
-        f(&xp, &mut ym);
+        f(xp, &mut ym);
         xp[j] = x[j];
         for i in 0..m {
-            jac[(i, j)] = (yp[i] - ym[i]) / (2.0 * h);
+            col[i] = (yp[i] - ym[i]) / (2.0 * h);
+        }
+    };
+    let (mut d1, mut d2) = (vec![0.0; m], vec![0.0; m]);
+    for j in 0..n {
+        let h = opts.step(x[j]);
+        central(&mut xp, j, h, &mut d1);
+        if opts.richardson {
+            central(&mut xp, j, 0.5 * h, &mut d2);
+            for i in 0..m {
+                jac[(i, j)] = (4.0 * d2[i] - d1[i]) / 3.0;
+            }
+        } else {
+            for i in 0..m {
+                jac[(i, j)] = d1[i];
+            }
         }
     }
     jac
@@ -256,5 +280,29 @@ mod tests {
             FdReport::compare(&DMatrix::zeros(2, 2), &DMatrix::zeros(1, 2)),
             Err(FdError::Shape { .. })
         ));
+    }
+
+    /// A function with a large third derivative: plain central differences
+    /// err by `h^2 f'''/6`, the extrapolated ones by far less.
+    #[test]
+    fn richardson_removes_the_central_difference_truncation_error() {
+        let f = |x: &[f64]| (30.0 * x[0]).sin();
+        let x = [0.4];
+        let exact = 30.0 * (12.0f64).cos();
+        let plain = FdOptions {
+            richardson: false,
+            ..FdOptions::default()
+        };
+        let e_plain = (fd_gradient(f, &x, &plain)[0] - exact).abs();
+        let e_rich = (fd_gradient(f, &x, &FdOptions::default())[0] - exact).abs();
+        // Predicted truncation error of the plain differences.
+        let h = plain.rel_step;
+        let predicted = h * h * 30f64.powi(3) * (12.0f64).cos().abs() / 6.0;
+        assert!(
+            (e_plain - predicted).abs() < 0.05 * predicted,
+            "{e_plain:e} vs {predicted:e}"
+        );
+        // What is left is round-off (about 3e-10 here).
+        assert!(e_rich < 1e-2 * e_plain, "{e_rich:e} vs {e_plain:e}");
     }
 }
