@@ -34,8 +34,14 @@ pub fn separation_table(rows: &[tlqg_solve::SeparationRow], delta: f64) -> Strin
     t.push_str("|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
     for r in rows {
         let s = &r.stats;
+        // No run left the tube: P < 1/N, so eps^2 ln P < -eps^2 ln N.
+        let scaled = if r.scaled_log_exit.is_finite() {
+            format!("{:.4}", r.scaled_log_exit)
+        } else {
+            format!("< {:.4} (no exits)", -r.eps * r.eps * (s.runs as f64).ln())
+        };
         t.push_str(&format!(
-            "| {} | {:.5} | {:.5} | {:.5} | {:.3} | {:.3} | {:.3} | {:.4} | {:.4} |\n",
+            "| {} | {:.5} | {:.5} | {:.5} | {:.3} | {:.3} | {:.3} | {:.4} | {} |\n",
             r.eps,
             s.nominal_cost,
             s.error_mean,
@@ -44,7 +50,7 @@ pub fn separation_table(rows: &[tlqg_solve::SeparationRow], delta: f64) -> Strin
             s.error_skewness,
             s.goal_rate,
             r.tube_exit,
-            r.scaled_log_exit
+            scaled
         ));
     }
     t

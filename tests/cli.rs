@@ -238,6 +238,14 @@ fn check_and_the_separation_experiment() {
     let rows = v["rows"].as_array().unwrap();
     assert_eq!(rows.len(), 4);
     assert!(rows[3]["ratio"].as_f64().unwrap() < rows[0]["ratio"].as_f64().unwrap());
+    // At eps = 0.125 no run of 200 leaves the tube: the table and the JSON
+    // give the bound P < 1/N instead of NaN.
+    assert!(!stdout.contains("NaN"), "{stdout}");
+    assert_eq!(rows[3]["tube_exit"].as_f64(), Some(0.0), "{stdout}");
+    assert!(rows[3]["scaled_log_exit"].is_null());
+    let bound = -0.125f64 * 0.125 * 200f64.ln();
+    assert!((rows[3]["scaled_log_exit_upper_bound"].as_f64().unwrap() - bound).abs() < 1e-12);
+    assert!(stdout.contains("(no exits)"), "{stdout}");
     well_formed_svg(&dir.join("separation.svg"));
     let (code, _, _) = tlqg(&["experiment", "separation", "--delta", "-1"]);
     assert_eq!(code, 2);

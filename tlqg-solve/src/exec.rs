@@ -529,7 +529,8 @@ pub struct SeparationRow {
     pub ratio: f64,
     /// Probability of leaving the tube of radius `delta`.
     pub tube_exit: f64,
-    /// `eps^2 ln P(exit)`: should level off as `eps` falls (NaN when no run left).
+    /// `eps^2 ln P(exit)`: should level off as `eps` falls. NaN when no run
+    /// left the tube (then `P < 1/N`; the table and the JSON report that bound).
     pub scaled_log_exit: f64,
 }
 
