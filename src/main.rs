@@ -11,8 +11,8 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use tlqg::scenario::{self, Built, Scenario, ScenarioError};
 use tlqg::solve::{
-    McSettings, Plan, Policy, ReplanRule, SimSettings, TablePrinter, monte_carlo_observed, solve,
-    solve_with,
+    ClarabelBackend, McSettings, Plan, Policy, ReplanRule, SimSettings, TablePrinter,
+    monte_carlo_observed, solve, solve_observed,
 };
 use tlqg_model::Dynamics;
 
@@ -174,12 +174,12 @@ where
     M: Dynamics<NX, NU> + Clone,
 {
     if verbose {
-        Ok(solve_with(
+        // The same solve as below (detour retries included), with the table.
+        Ok(solve_observed(
             &b.problem,
             &b.solver,
-            tlqg::solve::InitialGuess::Default,
             &mut TablePrinter::stderr(),
-            &mut tlqg::solve::ClarabelBackend::default(),
+            &mut ClarabelBackend::default(),
         )?)
     } else {
         Ok(solve(&b.problem, &b.solver)?)

@@ -70,7 +70,7 @@ pub use problem::{
 };
 pub use qp::{ClarabelBackend, Cone, ConicBackend, ConicQp, QpSolution, QpStatus};
 pub use settings::{HessianMode, Settings};
-pub use sqp::{InitialGuess, detour_guess, solve, solve_with};
+pub use sqp::{InitialGuess, detour_guess, solve, solve_observed, solve_with};
 
 #[cfg(test)]
 mod tests;

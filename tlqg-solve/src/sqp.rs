@@ -63,14 +63,25 @@ where
     } else {
         &mut ()
     };
+    solve_observed(problem, settings, obs, &mut ClarabelBackend::default())
+}
+
+/// [`solve`] (the default guess, then the detour retries) reporting to
+/// `observer`, with the conic subproblems solved by `backend`.
+pub fn solve_observed<M, S, C, G, const NX: usize, const NU: usize>(
+    problem: &Problem<M, S, C, G, NX, NU>,
+    settings: &Settings,
+    observer: &mut dyn Observer,
+    backend: &mut dyn ConicBackend,
+) -> Result<Plan<NX, NU>, SolveError>
+where
+    M: Dynamics<NX, NU>,
+    S: Observation<NX>,
+    C: Cost<NX, NU>,
+    G: StageConstraints<NX, NU>,
+{
     let t0 = Instant::now();
-    let first = solve_with(
-        problem,
-        settings,
-        InitialGuess::Default,
-        obs,
-        &mut ClarabelBackend::default(),
-    )?;
+    let first = solve_with(problem, settings, InitialGuess::Default, observer, backend)?;
     if first.status.is_converged() || matches!(first.status, Status::TimeLimit) {
         return Ok(first);
     }
@@ -94,16 +105,13 @@ where
             problem,
             settings,
             InitialGuess::Controls(&controls),
-            obs,
-            &mut ClarabelBackend::default(),
+            observer,
+            backend,
         ) else {
             continue;
         };
-        if rank(&plan, settings)
-            > best
-                .as_ref()
-                .map_or(rank(&first, settings), |b| rank(b, settings))
-        {
+        let to_beat = best.as_ref().unwrap_or(&first);
+        if rank(&plan, settings) > rank(to_beat, settings) {
             best = Some(plan);
         }
     }
@@ -233,6 +241,14 @@ pub(crate) struct Iterate<const NX: usize, const NU: usize> {
     pub(crate) u: Vec<SVector<f64, NU>>,
     pub(crate) p: Vec<SMatrix<f64, NX, NX>>,
     pub(crate) prior: Vec<SMatrix<f64, NX, NX>>,
+}
+
+/// A certified iterate kept while the solver takes one more step.
+pub(crate) struct Certified<const NX: usize, const NU: usize> {
+    it: Iterate<NX, NU>,
+    meas: Measures,
+    y: Vec<f64>,
+    iters: usize,
 }
 
 /// Objective and constraint measures of an iterate.
@@ -1401,7 +1417,7 @@ where
         let mut restarted = false;
         // A certified iterate whose last (small) step is being taken to
         // polish it; restored if the step does not certify again.
-        let mut polish: Option<(Iterate<NX, NU>, Measures, Vec<f64>)> = None;
+        let mut polish: Option<Certified<NX, NU>> = None;
         let mut polished_once = false;
         // The latest line search that met a non-finite model output: (iteration, step, what).
         let mut last_nonfinite: Option<(usize, usize, String)> = None;
@@ -1432,6 +1448,8 @@ where
             if self.meas.primal_inf <= set.tol_primal && dual_inf <= tol_dual && compl <= tol_compl
             {
                 if polished_once || iters >= max_iter || self.start.elapsed() >= set.max_time {
+                    // (Polished or not: this point is certified.)
+                    polish = None;
                     status = Status::Converged;
                     self.push_record(rec, observer);
                     break;
@@ -1439,11 +1457,10 @@ where
                 // Certified: take one more (small) step, and keep the
                 // better-converged point if it certifies again.
                 polished_once = true;
-                polish = Some((self.it.clone(), self.meas, self.y.clone()));
-            } else if let Some(saved) = polish.take() {
-                // The polishing step did not certify: return the certified point.
-                self.restore(saved);
-                iters -= 1;
+                polish = Some(self.certified(iters));
+            } else if polish.is_some() {
+                // The polishing step did not certify: the saved point is
+                // restored after the loop.
                 status = Status::Converged;
                 break;
             }
@@ -1520,7 +1537,7 @@ where
                     }
                     // Certified: take this step too (see above).
                     polished_once = true;
-                    polish = Some((self.it.clone(), self.meas, self.y.clone()));
+                    polish = Some(self.certified(iters));
                 }
                 self.y = keep;
             }
@@ -1625,7 +1642,6 @@ where
                     continue;
                 }
                 None if polish.is_some() => {
-                    self.restore(polish.take().expect("checked"));
                     status = Status::Converged;
                     self.push_record(rec, observer);
                     break;
@@ -1708,36 +1724,39 @@ where
             last_primal = self.meas.primal_inf;
             let te = Instant::now();
             if let Err(s) = self.eval_first() {
-                if let Some(saved) = polish.take() {
-                    self.restore(saved);
-                    iters -= 1;
-                    status = Status::Converged;
-                    break;
-                }
                 status = s;
                 break;
             }
             self.timings.evaluation += te.elapsed().as_secs_f64();
         }
-        if let Some(saved) = polish.take()
-            && !status.is_converged()
-        {
+        if let Some(saved) = polish.take() {
             // Whatever stopped the polishing step, the saved point is certified.
-            self.restore(saved);
+            iters = self.restore(saved);
             status = Status::Converged;
         }
         self.finish(status, iters, observer)
     }
 
-    /// Returns to a saved (certified) iterate with its multipliers.
-    fn restore(&mut self, (it, meas, y): (Iterate<NX, NU>, Measures, Vec<f64>)) {
-        self.it = it;
-        self.meas = meas;
+    /// The current iterate, its multipliers and the iteration count, saved.
+    fn certified(&self, iters: usize) -> Certified<NX, NU> {
+        Certified {
+            it: self.it.clone(),
+            meas: self.meas,
+            y: self.y.clone(),
+            iters,
+        }
+    }
+
+    /// Returns to a saved (certified) iterate; its iteration count.
+    fn restore(&mut self, saved: Certified<NX, NU>) -> usize {
+        self.it = saved.it;
+        self.meas = saved.meas;
         let te = Instant::now();
         // The iterate was evaluated before: this cannot fail.
         let _ = self.eval_first();
         self.timings.evaluation += te.elapsed().as_secs_f64();
-        self.y = y;
+        self.y = saved.y;
+        saved.iters
     }
 
     fn hard_multiplier_max(&self, z: &[f64]) -> f64 {
