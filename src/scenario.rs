@@ -330,6 +330,25 @@ impl Cx<'_> {
         let end = span.start.min(self.text.len());
         self.text[..end].bytes().filter(|&b| b == b'\n').count() + 1
     }
+    /// Checks a size a scenario file may ask for: `n` `what` at most `max`.
+    fn at_most(
+        &self,
+        span: &Range<usize>,
+        field: &str,
+        n: usize,
+        max: usize,
+        what: &str,
+    ) -> Result<(), ScenarioError> {
+        if n > max {
+            return Err(self.err(
+                span,
+                field,
+                &format!("{n} {what} (a scenario file allows at most {max})"),
+            ));
+        }
+        Ok(())
+    }
+
     fn err(&self, span: &Range<usize>, field: &str, message: &str) -> ScenarioError {
         ScenarioError {
             source_name: self.name.into(),
@@ -450,16 +469,13 @@ where
             "at least one [[sensors]] is needed",
         ));
     }
-    if f.sensors.get_ref().len() > MAX_SENSORS {
-        return Err(cx.err(
-            &f.sensors.span(),
-            "sensors",
-            &format!(
-                "{} sensors (a scenario file allows at most {MAX_SENSORS})",
-                f.sensors.get_ref().len()
-            ),
-        ));
-    }
+    cx.at_most(
+        &f.sensors.span(),
+        "sensors",
+        f.sensors.get_ref().len(),
+        MAX_SENSORS,
+        "sensors",
+    )?;
     let mut sensors = Vec::new();
     for (j, s) in f.sensors.get_ref().iter().enumerate() {
         let sec = s.get_ref();
@@ -482,16 +498,13 @@ where
                         "no landmarks (give at least one)",
                     ));
                 }
-                if lm.get_ref().len() > MAX_LANDMARKS {
-                    return Err(cx.err(
-                        &lm.span(),
-                        &field("landmarks"),
-                        &format!(
-                            "{} landmarks (a scenario file allows at most {MAX_LANDMARKS} per sensor)",
-                            lm.get_ref().len()
-                        ),
-                    ));
-                }
+                cx.at_most(
+                    &lm.span(),
+                    &field("landmarks"),
+                    lm.get_ref().len(),
+                    MAX_LANDMARKS,
+                    "landmarks per sensor",
+                )?;
                 if lm.get_ref().iter().flatten().any(|v| !v.is_finite()) {
                     return Err(cx.err(
                         &lm.span(),
@@ -564,22 +577,21 @@ where
         None => 0.0,
     };
     let horizon = count(cx, "task.horizon", &task.horizon, 1)?;
-    if horizon > MAX_HORIZON {
-        return Err(cx.err(
-            &task.horizon.span(),
-            "task.horizon",
-            &format!("{horizon} steps (a scenario file allows at most {MAX_HORIZON})"),
-        ));
-    }
-    if f.keep_out.len() > MAX_KEEP_OUT {
-        return Err(cx.err(
-            &f.keep_out[MAX_KEEP_OUT].span(),
+    cx.at_most(
+        &task.horizon.span(),
+        "task.horizon",
+        horizon,
+        MAX_HORIZON,
+        "steps",
+    )?;
+    if let Some(extra) = f.keep_out.get(MAX_KEEP_OUT) {
+        cx.at_most(
+            &extra.span(),
             "keep_out",
-            &format!(
-                "{} keep-out zones (a scenario file allows at most {MAX_KEEP_OUT})",
-                f.keep_out.len()
-            ),
-        ));
+            f.keep_out.len(),
+            MAX_KEEP_OUT,
+            "keep-out zones",
+        )?;
     }
     let control_radius = positive(cx, "task.control_radius", &task.control_radius)?;
     let wu = vector::<NU>(
@@ -672,13 +684,7 @@ where
         let s = s.get_ref();
         if let Some(v) = &s.runs {
             runs = count(cx, "simulation.runs", v, 1)?;
-            if runs > MAX_RUNS {
-                return Err(cx.err(
-                    &v.span(),
-                    "simulation.runs",
-                    &format!("{runs} runs (a scenario file allows at most {MAX_RUNS})"),
-                ));
-            }
+            cx.at_most(&v.span(), "simulation.runs", runs, MAX_RUNS, "runs")?;
         }
         if let Some(v) = &s.seed {
             seed = count(cx, "simulation.seed", v, 0)? as u64;

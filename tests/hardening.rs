@@ -738,7 +738,8 @@ fn library_entry_points_validate_like_the_cli() {
             "{what}: {message}"
         );
     }
-    // The policy and the executor check their inputs too.
+    // The policy checks its weights (the executor's checks are in
+    // `exec::bad_execution_input_is_an_error`).
     let problem = paper_car::problem(1.0, 40).unwrap();
     let plan = solve(&problem, &Settings::default()).unwrap();
     let err = Policy::for_plan(
@@ -749,20 +750,4 @@ fn library_entry_points_validate_like_the_cli() {
     )
     .unwrap_err();
     assert!(err.to_string().contains("W_x"), "{err}");
-    let policy = paper_car::policy(&problem, &plan).unwrap();
-    let err = monte_carlo(
-        &problem,
-        &plan,
-        &policy,
-        &McSettings {
-            runs: 0,
-            seed: 1,
-            sim: SimSettings::default(),
-        },
-    )
-    .unwrap_err();
-    assert!(err.to_string().contains("runs"), "{err}");
-    let mut short = plan.clone();
-    short.controls.pop();
-    assert!(simulate(&problem, &short, &policy, &SimSettings::default(), 1).is_err());
 }

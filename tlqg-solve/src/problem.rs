@@ -359,7 +359,8 @@ fn check_box<const N: usize>(
 pub struct ProblemBuilder<M, S, C, G, const NX: usize, const NU: usize> {
     p: Problem<M, S, C, G, NX, NU>,
     start_set: bool,
-    goal_margin_without_goal: bool,
+    /// Back-off of the goal ball, applied when the problem is built.
+    goal_margin: f64,
 }
 
 impl<M: Dynamics<NX, NU>, S, C, const NX: usize, const NU: usize>
@@ -387,7 +388,7 @@ impl<M: Dynamics<NX, NU>, S, C, const NX: usize, const NU: usize>
                 position,
             },
             start_set: false,
-            goal_margin_without_goal: false,
+            goal_margin: 0.0,
         }
     }
 }
@@ -412,22 +413,17 @@ where
     }
     /// Goal ball `|x_K - x_g| <= r_g`.
     pub fn goal(mut self, center: SVector<f64, NX>, radius: f64) -> Self {
-        let margin = self.p.goal.as_ref().map_or(0.0, |g| g.margin);
         self.p.goal = Some(GoalBall {
             center,
             radius,
-            margin,
+            margin: 0.0,
         });
         self
     }
     /// Back-off of the goal ball (see [`GoalBall`]): the plan ends at least
-    /// `margin` inside it. Call after [`goal`](Self::goal).
+    /// `margin` inside it.
     pub fn goal_margin(mut self, margin: f64) -> Self {
-        if let Some(g) = &mut self.p.goal {
-            g.margin = margin;
-        } else {
-            self.goal_margin_without_goal = true;
-        }
+        self.goal_margin = margin;
         self
     }
     /// Control ball `|u_t| <= r_u` for every `t`.
@@ -485,23 +481,27 @@ where
                 position: p.position,
             },
             start_set: self.start_set,
-            goal_margin_without_goal: self.goal_margin_without_goal,
+            goal_margin: self.goal_margin,
         }
     }
 
     /// Validates everything and returns the problem, or an error naming the
     /// item: a horizon of 0, a missing or non-finite start, a non-positive
     /// radius, a start inside a keep-out zone, a goal out of reach, ...
-    pub fn build(self) -> Result<Problem<M, S, C, G, NX, NU>, SolveError> {
+    pub fn build(mut self) -> Result<Problem<M, S, C, G, NX, NU>, SolveError> {
         if !self.start_set {
             return Err(invalid("start", "missing", "given with .start(x0)"));
         }
-        if self.goal_margin_without_goal {
-            return Err(invalid(
-                "goal margin",
-                "given without a goal",
-                "set after .goal(..)",
-            ));
+        match &mut self.p.goal {
+            Some(g) => g.margin = self.goal_margin,
+            None if self.goal_margin != 0.0 => {
+                return Err(invalid(
+                    "goal margin",
+                    self.goal_margin,
+                    "given with a goal",
+                ));
+            }
+            None => {}
         }
         if let Some((ix, iy)) = self.p.position
             && (ix >= NX || iy >= NX)
