@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use tlqg::scenario::{self, Built, Scenario, ScenarioError};
 use tlqg::solve::{
-    ClarabelBackend, McSettings, Plan, Policy, ReplanRule, SimSettings, TablePrinter,
+    IpmBackend, McSettings, Plan, Policy, ReplanRule, SimSettings, TablePrinter,
     monte_carlo_observed, solve, solve_observed,
 };
 use tlqg_model::Dynamics;
@@ -179,7 +179,7 @@ where
             &b.problem,
             &b.solver,
             &mut TablePrinter::stderr(),
-            &mut ClarabelBackend::default(),
+            &mut IpmBackend::default(),
         )?)
     } else {
         Ok(solve(&b.problem, &b.solver)?)

@@ -114,6 +114,41 @@ fn k_sweep_converges_within_fifty_iterations() {
     }
 }
 
+/// The default subproblem backend (the interior point with a cached
+/// factorisation) and Clarabel take the SQP through the same iterates to
+/// the same plan, every subproblem solved by the interior point itself.
+#[test]
+fn both_subproblem_backends_give_the_same_plan() {
+    use tlqg::solve::{ClarabelBackend, IpmBackend};
+    let problem = paper_car::problem(1.0, 40).unwrap();
+    let mut ipm = IpmBackend::default();
+    let a = solve_with(
+        &problem,
+        &Settings::default(),
+        InitialGuess::Default,
+        &mut (),
+        &mut ipm,
+    )
+    .unwrap();
+    let b = solve_with(
+        &problem,
+        &Settings::default(),
+        InitialGuess::Default,
+        &mut (),
+        &mut ClarabelBackend::default(),
+    )
+    .unwrap();
+    assert_eq!(a.status, Status::Converged);
+    assert_eq!(b.status, Status::Converged);
+    assert_eq!(ipm.counts, (a.iterations, 0), "{:?}", ipm.last_fallback);
+    assert_eq!(a.iterations, b.iterations);
+    assert!((a.objective - 2.1815120982).abs() < 1e-9, "{}", a.objective);
+    assert!((a.objective - b.objective).abs() < 1e-10);
+    for (ua, ub) in a.controls.iter().zip(&b.controls) {
+        assert!((ua - ub).norm() < 1e-6);
+    }
+}
+
 /// Point model with a linear sensor: the covariances do not depend on the
 /// controls, so the optimum is the minimum-energy control into the goal
 /// ball: constant velocity to the ball's point nearest the free end point.

@@ -451,7 +451,7 @@ where
         &rule.solver,
         InitialGuess::Controls(&guess),
         &mut (),
-        &mut crate::qp::ClarabelBackend::default(),
+        &mut crate::ipm::IpmBackend::default(),
     )
     .map_err(wrap)?;
     let policy = Policy::lqr(

@@ -10,7 +10,9 @@
 //! ```
 //!
 //! solved by sequential conic programming: each iteration solves a convex
-//! QP with the goal and control balls as exact second-order cones, the
+//! QP (by [`IpmBackend`], an interior point that reuses the analysis of the
+//! fixed sparsity pattern; any [`ConicBackend`] will do) with the goal and
+//! control balls as exact second-order cones, the
 //! keep-out zones linearised with elastic slacks, and the exact Lagrangian
 //! Hessian made convex by a backward Riccati sweep in the augmented state
 //! `(x, P)` (exact on the linearised dynamics). An l1 merit line search over
@@ -48,6 +50,8 @@
 
 mod error;
 mod exec;
+mod ipm;
+mod ldl;
 mod observer;
 mod plan;
 mod policy;
@@ -62,6 +66,7 @@ pub use exec::{
     Belief, Ekf, ExecError, Kick, McSettings, McStats, ReplanRule, Run, SeparationRow, SimSettings,
     monte_carlo, monte_carlo_observed, run_seed, separation, simulate, summarise, wrap_angle,
 };
+pub use ipm::{IpmBackend, IpmSettings};
 pub use observer::{IterationRecord, Observer, TablePrinter};
 pub use plan::{Multipliers, Plan, Residuals, Status, Timings, Violation};
 pub use policy::Policy;

@@ -8,8 +8,11 @@
 //!
 //! with `P` given by its upper triangle and `K` a product of zero cones
 //! (equalities), non-negative orthants and second-order cones, in row order.
-//! A structure-exploiting backend (a Riccati-based interior point for the
-//! block-banded KKT system) can replace Clarabel without touching the SQP.
+//! Two backends implement the trait: [`IpmBackend`](crate::IpmBackend), the
+//! default, an interior point that analyses the (fixed) sparsity pattern
+//! once and then only refactors, and Clarabel, its fallback. Another one (a
+//! Riccati recursion over the stages, say) plugs in without touching the
+//! SQP.
 
 use faer::sparse::SparseColMatRef;
 

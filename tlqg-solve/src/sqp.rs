@@ -2,10 +2,11 @@
 //! termination.
 
 use crate::error::SolveError;
+use crate::ipm::IpmBackend;
 use crate::observer::{IterationRecord, Observer, TablePrinter};
 use crate::plan::{Multipliers, Plan, Residuals, Status, Timings, Violation};
 use crate::problem::{Problem, StageConstraints};
-use crate::qp::{ClarabelBackend, ConicBackend, ConicQp, QpStatus};
+use crate::qp::{ConicBackend, ConicQp, QpStatus};
 use crate::settings::{HessianMode, Settings};
 use crate::transcription::{Layout, ObjFn, StageFn};
 use faer::sparse::{Pair, SparseColMat, SymbolicSparseColMat};
@@ -46,7 +47,8 @@ pub enum InitialGuess<'a, const NX: usize, const NU: usize> {
 /// every zone in the way on one side, then on the other: the default guess
 /// cannot choose a side of a zone that lies across the straight path) and
 /// returns the best plan: converged before feasible before the rest, then
-/// the lowest objective.
+/// the lowest objective. The subproblems go to [`IpmBackend`] (with Clarabel
+/// as its fallback); [`solve_observed`] takes any backend.
 pub fn solve<M, S, C, G, const NX: usize, const NU: usize>(
     problem: &Problem<M, S, C, G, NX, NU>,
     settings: &Settings,
@@ -63,7 +65,7 @@ where
     } else {
         &mut ()
     };
-    solve_observed(problem, settings, obs, &mut ClarabelBackend::default())
+    solve_observed(problem, settings, obs, &mut IpmBackend::default())
 }
 
 /// [`solve`] (the default guess, then the detour retries) reporting to

@@ -1,0 +1,1489 @@
+//! A primal-dual interior-point backend for the SQP's conic subproblems
+//! that keeps its sparse factorisation between them.
+//!
+//! Mehrotra predictor-corrector with Nesterov-Todd scaling for the
+//! non-negative orthant and second-order cones. The inequality rows are
+//! eliminated, so each iteration factors the quasi-definite reduced system
+//!
+//! ```text
+//! [ P + G^T W^-2 G + d I    A_e^T ] [dx]
+//! [ A_e                      -d I ] [dy]
+//! ```
+//!
+//! (`A_e` the equality rows, `G` the rest) by faer's sparse `LDL^T`, with a
+//! few steps of iterative refinement against the unregularised matrix. The
+//! ordering and symbolic analysis are computed once per sparsity pattern and
+//! reused for every later subproblem with that pattern: the SQP's patterns
+//! never change, so after the first subproblem an interior-point iteration
+//! costs one numeric factorisation, which is O(K) for the block-banded
+//! transcription. A subproblem it cannot solve (iteration limit, a failed
+//! factorisation, an infeasible or unbounded subproblem) goes to Clarabel.
+
+use crate::ldl::Ldl;
+use crate::qp::{ClarabelBackend, Cone, ConicBackend, ConicQp, QpSolution, QpStatus};
+
+use faer::Side;
+use faer::sparse::linalg::cholesky::{
+    CholeskySymbolicParams, SymmetricOrdering, factorize_symbolic_cholesky,
+};
+use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
+
+/// Settings of [`IpmBackend`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct IpmSettings {
+    /// Interior-point iteration limit. Default 60.
+    pub max_iter: u32,
+    /// Relative primal and dual residual tolerance. Default `1e-10`.
+    pub tol_feas: f64,
+    /// Relative duality-gap tolerance. Default `1e-10`.
+    pub tol_gap: f64,
+    /// Static regularisation `d` of the reduced system. Default `1e-10`.
+    pub regularization: f64,
+    /// Most iterative-refinement steps per Newton solve. Default 3.
+    pub refinement: usize,
+    /// Refinement stops once the Newton system's residual is below this
+    /// fraction of the iterate's residuals and complementarity. Default `0.1`.
+    pub refinement_ratio: f64,
+    /// Whether a subproblem this backend cannot solve goes to Clarabel.
+    /// Default `true`.
+    pub fallback: bool,
+}
+
+impl Default for IpmSettings {
+    fn default() -> Self {
+        Self {
+            max_iter: 60,
+            tol_feas: 1e-10,
+            tol_gap: 1e-10,
+            regularization: 1e-10,
+            refinement: 3,
+            refinement_ratio: 0.1,
+            fallback: true,
+        }
+    }
+}
+
+/// The interior-point backend (see the module documentation), with
+/// Clarabel as its fallback.
+#[derive(Default)]
+pub struct IpmBackend {
+    /// Settings.
+    pub settings: IpmSettings,
+    /// The fallback for subproblems this backend does not solve.
+    pub fallback: ClarabelBackend,
+    /// Subproblems solved here, and those handed to the fallback.
+    pub counts: (usize, usize),
+    /// Why the latest subproblem handed to the fallback was not solved here.
+    pub last_fallback: Option<String>,
+    setup: Option<Setup>,
+}
+
+impl std::fmt::Debug for IpmBackend {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("IpmBackend")
+            .field("settings", &self.settings)
+            .field("counts", &self.counts)
+            .field("last_fallback", &self.last_fallback)
+            .field("set_up", &self.setup.is_some())
+            .finish()
+    }
+}
+
+impl Clone for IpmBackend {
+    /// The same settings, no cached factorisation.
+    fn clone(&self) -> Self {
+        Self {
+            settings: self.settings.clone(),
+            fallback: self.fallback.clone(),
+            counts: (0, 0),
+            last_fallback: None,
+            setup: None,
+        }
+    }
+}
+
+impl ConicBackend for IpmBackend {
+    fn solve(&mut self, qp: &ConicQp<'_>) -> QpSolution {
+        let reuse = self.setup.as_ref().is_some_and(|s| s.matches(qp));
+        if !reuse {
+            self.setup = Setup::new(qp);
+        }
+        let out = match self.setup.as_mut() {
+            Some(s) => s.solve(qp, &self.settings),
+            None => Err("unsupported subproblem structure".to_string()),
+        };
+        match out {
+            Ok(sol) => {
+                self.counts.0 += 1;
+                sol
+            }
+            Err(why) if !self.settings.fallback => QpSolution {
+                x: vec![0.0; qp.q.len()],
+                z: vec![0.0; qp.b.len()],
+                status: QpStatus::Failed(why),
+                iterations: 0,
+            },
+            Err(why) => {
+                self.last_fallback = Some(why);
+                self.counts.1 += 1;
+                self.fallback.solve(qp)
+            }
+        }
+    }
+}
+
+/// A cone block of the inequality rows: a second-order cone of `dim` rows,
+/// or (with `dim == 1`) one non-negative row, which the same formulas
+/// cover.
+#[derive(Clone, Copy, Debug)]
+struct Block {
+    start: usize,
+    dim: usize,
+}
+
+/// Everything that depends only on the sparsity pattern and the cones.
+struct Setup {
+    p_pattern: (Vec<usize>, Vec<usize>),
+    a_pattern: (Vec<usize>, Vec<usize>),
+    cones: Vec<Cone>,
+    n: usize,
+    ne: usize,
+    ni: usize,
+    /// Original row of each equality and each inequality row.
+    eq_row: Vec<usize>,
+    in_row: Vec<usize>,
+    /// Row-wise equality and inequality entries: columns and their index
+    /// into `A`'s values.
+    e_ptr: Vec<usize>,
+    e_col: Vec<usize>,
+    e_src: Vec<usize>,
+    g_ptr: Vec<usize>,
+    g_col: Vec<usize>,
+    g_src: Vec<usize>,
+    /// The values of those entries, gathered per subproblem.
+    e_val: Vec<f64>,
+    g_val: Vec<f64>,
+    blocks: Vec<Block>,
+    /// Per block: its distinct columns (`bc_ptr`), the local column of each
+    /// of its `G` entries (`g_loc`, parallel to `g_col`), and the reduced
+    /// matrix position of each upper pair of its columns (`bp_ptr`).
+    bc_ptr: Vec<usize>,
+    g_loc: Vec<usize>,
+    bp_ptr: Vec<usize>,
+    bp: Vec<usize>,
+    /// The reduced matrix (upper triangle, CSC) and value positions.
+    k_colptr: Vec<usize>,
+    k_rowidx: Vec<usize>,
+    kv: Vec<f64>,
+    p_pos: Vec<usize>,
+    e_pos: Vec<usize>,
+    diag_pos: Vec<usize>,
+    /// The factor, and the elimination order (`perm_inv[i]` is the
+    /// position of unknown `i`).
+    ldl: Ldl,
+    perm_inv: Vec<usize>,
+    /// Expected pivot signs, in elimination order.
+    signs: Vec<i8>,
+    w: Work,
+}
+
+/// Iteration vectors, allocated once per pattern.
+#[derive(Default)]
+struct Work {
+    x: Vec<f64>,
+    y: Vec<f64>,
+    z: Vec<f64>,
+    s: Vec<f64>,
+    rx: Vec<f64>,
+    ry: Vec<f64>,
+    rz: Vec<f64>,
+    lam: Vec<f64>,
+    wbar: Vec<f64>,
+    eta: Vec<f64>,
+    ds_rhs: Vec<f64>,
+    dx: Vec<f64>,
+    dy: Vec<f64>,
+    dz: Vec<f64>,
+    ds: Vec<f64>,
+    dxa: Vec<f64>,
+    dya: Vec<f64>,
+    dza: Vec<f64>,
+    dsa: Vec<f64>,
+    t1: Vec<f64>,
+    t2: Vec<f64>,
+    rhs: Vec<f64>,
+    sol: Vec<f64>,
+    gb: Vec<f64>,
+    om: Vec<f64>,
+    og: Vec<f64>,
+    f1: Vec<f64>,
+    f2: Vec<f64>,
+    f3: Vec<f64>,
+    cx: Vec<f64>,
+    cy: Vec<f64>,
+    cz: Vec<f64>,
+    om_t: Vec<f64>,
+    /// One cone's second-order correction.
+    corr: Vec<f64>,
+    /// Residual of the Newton system below which refinement stops.
+    ref_tol: f64,
+}
+
+fn pattern(m: SparseColMatRef<'_, usize, f64>) -> (Vec<usize>, Vec<usize>) {
+    let s = m.symbolic();
+    (s.col_ptr().to_vec(), s.row_idx().to_vec())
+}
+
+impl Setup {
+    fn matches(&self, qp: &ConicQp<'_>) -> bool {
+        let same = |pat: &(Vec<usize>, Vec<usize>), m: SparseColMatRef<'_, usize, f64>| {
+            let s = m.symbolic();
+            pat.0 == s.col_ptr() && pat.1 == s.row_idx()
+        };
+        self.cones == qp.cones && same(&self.p_pattern, qp.p) && same(&self.a_pattern, qp.a)
+    }
+
+    /// The pattern analysis; `None` if the subproblem has a shape this
+    /// backend does not take (a lower-triangle entry in `P`, cones that do
+    /// not cover the rows).
+    fn new(qp: &ConicQp<'_>) -> Option<Self> {
+        let n = qp.q.len();
+        let rows = qp.b.len();
+        if qp.p.nrows() != n || qp.p.ncols() != n || qp.a.ncols() != n || qp.a.nrows() != rows {
+            return None;
+        }
+        if qp.cones.iter().map(Cone::dim).sum::<usize>() != rows {
+            return None;
+        }
+        // Rows: equalities and cone blocks.
+        let mut eq_row = Vec::new();
+        let mut in_row = Vec::new();
+        let mut blocks = Vec::new();
+        let mut r = 0;
+        for c in qp.cones {
+            match *c {
+                Cone::Zero(d) => eq_row.extend(r..r + d),
+                Cone::Nonneg(d) => {
+                    for i in 0..d {
+                        blocks.push(Block {
+                            start: in_row.len() + i,
+                            dim: 1,
+                        });
+                    }
+                    in_row.extend(r..r + d);
+                }
+                Cone::SecondOrder(d) => {
+                    if d == 0 {
+                        return None;
+                    }
+                    blocks.push(Block {
+                        start: in_row.len(),
+                        dim: d,
+                    });
+                    in_row.extend(r..r + d);
+                }
+            }
+            r += c.dim();
+        }
+        let (ne, ni) = (eq_row.len(), in_row.len());
+        // Row-wise copies of A's pattern.
+        let mut kind = vec![(false, 0usize); rows];
+        for (i, &row) in eq_row.iter().enumerate() {
+            kind[row] = (true, i);
+        }
+        for (i, &row) in in_row.iter().enumerate() {
+            kind[row] = (false, i);
+        }
+        let asym = qp.a.symbolic();
+        let (acp, ari) = (asym.col_ptr(), asym.row_idx());
+        let mut e_cnt = vec![0usize; ne + 1];
+        let mut g_cnt = vec![0usize; ni + 1];
+        for &row in ari {
+            let (eq, i) = kind[row];
+            if eq {
+                e_cnt[i + 1] += 1;
+            } else {
+                g_cnt[i + 1] += 1;
+            }
+        }
+        for i in 0..ne {
+            e_cnt[i + 1] += e_cnt[i];
+        }
+        for i in 0..ni {
+            g_cnt[i + 1] += g_cnt[i];
+        }
+        let (e_ptr, g_ptr) = (e_cnt.clone(), g_cnt.clone());
+        let mut e_col = vec![0; e_ptr[ne]];
+        let mut e_src = vec![0; e_ptr[ne]];
+        let mut g_col = vec![0; g_ptr[ni]];
+        let mut g_src = vec![0; g_ptr[ni]];
+        let (mut e_next, mut g_next) = (e_cnt, g_cnt);
+        for j in 0..n {
+            for k in acp[j]..acp[j + 1] {
+                let (eq, i) = kind[ari[k]];
+                if eq {
+                    e_col[e_next[i]] = j;
+                    e_src[e_next[i]] = k;
+                    e_next[i] += 1;
+                } else {
+                    g_col[g_next[i]] = j;
+                    g_src[g_next[i]] = k;
+                    g_next[i] += 1;
+                }
+            }
+        }
+        // Block columns.
+        let mut bc_ptr = vec![0];
+        let mut bc = Vec::new();
+        let mut g_loc = vec![0; g_col.len()];
+        for b in &blocks {
+            let lo = g_ptr[b.start];
+            let hi = g_ptr[b.start + b.dim];
+            let mut cols: Vec<usize> = g_col[lo..hi].to_vec();
+            cols.sort_unstable();
+            cols.dedup();
+            for k in lo..hi {
+                g_loc[k] = cols.binary_search(&g_col[k]).expect("own column");
+            }
+            bc.extend_from_slice(&cols);
+            bc_ptr.push(bc.len());
+        }
+        // The reduced matrix pattern, upper triangle.
+        let nk = n + ne;
+        let mut pairs: Vec<(usize, usize)> = (0..nk).map(|i| (i, i)).collect();
+        let psym = qp.p.symbolic();
+        let (pcp, pri) = (psym.col_ptr(), psym.row_idx());
+        for j in 0..n {
+            for &i in &pri[pcp[j]..pcp[j + 1]] {
+                if i > j {
+                    return None;
+                }
+                pairs.push((i, j));
+            }
+        }
+        for e in 0..ne {
+            for &j in &e_col[e_ptr[e]..e_ptr[e + 1]] {
+                pairs.push((j, n + e));
+            }
+        }
+        for bi in 0..blocks.len() {
+            let cols = &bc[bc_ptr[bi]..bc_ptr[bi + 1]];
+            for (a, &ca) in cols.iter().enumerate() {
+                for &cb in &cols[a..] {
+                    pairs.push((ca, cb));
+                }
+            }
+        }
+        // Fill-reducing order (AMD, by faer), once; the reduced matrix is
+        // then stored and factored in that order.
+        let (k_colptr0, k_rowidx0) = upper_csc(nk, &mut pairs.clone());
+        let ksym = SymbolicSparseColMatRef::new_checked(nk, nk, &k_colptr0, None, &k_rowidx0);
+        let ordering = factorize_symbolic_cholesky(
+            ksym,
+            Side::Upper,
+            SymmetricOrdering::Amd,
+            CholeskySymbolicParams::default(),
+        )
+        .ok()?;
+        let perm_inv: Vec<usize> = match ordering.perm() {
+            Some(p) => p.arrays().1.to_vec(),
+            None => (0..nk).collect(),
+        };
+        let mut permuted: Vec<(usize, usize)> = pairs
+            .iter()
+            .map(|&(i, j)| {
+                let (a, b) = (perm_inv[i], perm_inv[j]);
+                (a.min(b), a.max(b))
+            })
+            .collect();
+        let (k_colptr, k_rowidx) = upper_csc(nk, &mut permuted);
+        let pos = |i: usize, j: usize| -> usize {
+            let (a, b) = (perm_inv[i], perm_inv[j]);
+            let (i, j) = (a.min(b), a.max(b));
+            let lo = k_colptr[j];
+            lo + k_rowidx[lo..k_colptr[j + 1]]
+                .binary_search(&i)
+                .expect("entry in the pattern")
+        };
+        let mut p_pos = Vec::with_capacity(pri.len());
+        for j in 0..n {
+            for &i in &pri[pcp[j]..pcp[j + 1]] {
+                p_pos.push(pos(i, j));
+            }
+        }
+        let mut e_pos = Vec::with_capacity(e_col.len());
+        for e in 0..ne {
+            for &j in &e_col[e_ptr[e]..e_ptr[e + 1]] {
+                e_pos.push(pos(j, n + e));
+            }
+        }
+        let diag_pos: Vec<usize> = (0..nk).map(|i| pos(i, i)).collect();
+        let mut bp_ptr = vec![0];
+        let mut bp = Vec::new();
+        for bi in 0..blocks.len() {
+            let cols = &bc[bc_ptr[bi]..bc_ptr[bi + 1]];
+            for (a, &ca) in cols.iter().enumerate() {
+                for &cb in &cols[a..] {
+                    bp.push(pos(ca, cb));
+                }
+            }
+            bp_ptr.push(bp.len());
+        }
+        let ldl = Ldl::new(nk, &k_colptr, &k_rowidx);
+        let mut signs = vec![1i8; nk];
+        for &pi in &perm_inv[n..] {
+            signs[pi] = -1;
+        }
+        let maxb = blocks.iter().map(|b| b.dim).max().unwrap_or(0);
+        let maxc = (0..blocks.len())
+            .map(|bi| bc_ptr[bi + 1] - bc_ptr[bi])
+            .max()
+            .unwrap_or(0);
+        let w = Work {
+            x: vec![0.0; n],
+            y: vec![0.0; ne],
+            z: vec![0.0; ni],
+            s: vec![0.0; ni],
+            rx: vec![0.0; n],
+            ry: vec![0.0; ne],
+            rz: vec![0.0; ni],
+            lam: vec![0.0; ni],
+            wbar: vec![0.0; ni],
+            eta: vec![0.0; blocks.len()],
+            ds_rhs: vec![0.0; ni],
+            dx: vec![0.0; n],
+            dy: vec![0.0; ne],
+            dz: vec![0.0; ni],
+            ds: vec![0.0; ni],
+            dxa: vec![0.0; n],
+            dya: vec![0.0; ne],
+            dza: vec![0.0; ni],
+            dsa: vec![0.0; ni],
+            t1: vec![0.0; ni],
+            t2: vec![0.0; ni],
+            rhs: vec![0.0; nk],
+            sol: vec![0.0; nk],
+            gb: vec![0.0; maxb * maxc],
+            om: vec![0.0; maxb * maxb],
+            og: vec![0.0; maxb * maxc],
+            f1: vec![0.0; n],
+            f2: vec![0.0; ne],
+            f3: vec![0.0; ni],
+            cx: vec![0.0; n],
+            cy: vec![0.0; ne],
+            cz: vec![0.0; ni],
+            om_t: vec![0.0; ni],
+            corr: vec![0.0; maxb],
+            ref_tol: 0.0,
+        };
+        let (ne_nz, ng_nz) = (e_col.len(), g_col.len());
+        Some(Self {
+            p_pattern: pattern(qp.p),
+            a_pattern: pattern(qp.a),
+            cones: qp.cones.to_vec(),
+            n,
+            ne,
+            ni,
+            eq_row,
+            in_row,
+            e_ptr,
+            e_col,
+            e_src,
+            g_ptr,
+            g_col,
+            e_val: vec![0.0; ne_nz],
+            g_val: vec![0.0; ng_nz],
+            g_src,
+            blocks,
+            bc_ptr,
+            g_loc,
+            bp_ptr,
+            bp,
+            kv: vec![0.0; k_rowidx.len()],
+            k_colptr,
+            k_rowidx,
+            p_pos,
+            e_pos,
+            diag_pos,
+            ldl,
+            perm_inv,
+            signs,
+            w,
+        })
+    }
+
+    /// `out = G v` (`out` over the inequality rows).
+    fn g_mul(&self, v: &[f64], out: &mut [f64]) {
+        for (i, o) in out.iter_mut().enumerate() {
+            let mut acc = 0.0;
+            for k in self.g_ptr[i]..self.g_ptr[i + 1] {
+                acc += self.g_val[k] * v[self.g_col[k]];
+            }
+            *o = acc;
+        }
+    }
+
+    /// `out += G^T v`.
+    fn gt_mul_add(&self, v: &[f64], out: &mut [f64]) {
+        for (i, &vi) in v.iter().enumerate() {
+            for k in self.g_ptr[i]..self.g_ptr[i + 1] {
+                out[self.g_col[k]] += self.g_val[k] * vi;
+            }
+        }
+    }
+
+    /// `out = A_e v`.
+    fn e_mul(&self, v: &[f64], out: &mut [f64]) {
+        for (i, o) in out.iter_mut().enumerate() {
+            let mut acc = 0.0;
+            for k in self.e_ptr[i]..self.e_ptr[i + 1] {
+                acc += self.e_val[k] * v[self.e_col[k]];
+            }
+            *o = acc;
+        }
+    }
+
+    /// `out += A_e^T v`.
+    fn et_mul_add(&self, v: &[f64], out: &mut [f64]) {
+        for (i, &vi) in v.iter().enumerate() {
+            for k in self.e_ptr[i]..self.e_ptr[i + 1] {
+                out[self.e_col[k]] += self.e_val[k] * vi;
+            }
+        }
+    }
+
+    /// Fills the reduced matrix with `Omega = W^-2` (identity when
+    /// `identity`) and factors it.
+    fn factor(&mut self, qp: &ConicQp<'_>, identity: bool, reg: f64) -> Result<(), String> {
+        let (n, ne) = (self.n, self.ne);
+        let av = qp.a.val();
+        let kv = &mut self.kv;
+        kv.iter_mut().for_each(|v| *v = 0.0);
+        for (k, &v) in qp.p.val().iter().enumerate() {
+            kv[self.p_pos[k]] += v;
+        }
+        for (k, &src) in self.e_src.iter().enumerate() {
+            kv[self.e_pos[k]] += av[src];
+        }
+        for (bi, b) in self.blocks.iter().enumerate() {
+            let (c0, c1) = (self.bc_ptr[bi], self.bc_ptr[bi + 1]);
+            let nc = c1 - c0;
+            let d = b.dim;
+            let gb = &mut self.w.gb[..d * nc];
+            gb.iter_mut().for_each(|v| *v = 0.0);
+            for r in 0..d {
+                let row = b.start + r;
+                for k in self.g_ptr[row]..self.g_ptr[row + 1] {
+                    gb[r * nc + self.g_loc[k]] += av[self.g_src[k]];
+                }
+            }
+            let om = &mut self.w.om[..d * d];
+            if identity {
+                om.iter_mut().for_each(|v| *v = 0.0);
+                for r in 0..d {
+                    om[r * d + r] = 1.0;
+                }
+            } else {
+                omega(&self.w.wbar[b.start..b.start + d], self.w.eta[bi], om);
+            }
+            // og = Omega G_b, then G_b^T og into the upper pairs.
+            let og = &mut self.w.og[..d * nc];
+            for r in 0..d {
+                for c in 0..nc {
+                    let mut acc = 0.0;
+                    for q in 0..d {
+                        acc += om[r * d + q] * gb[q * nc + c];
+                    }
+                    og[r * nc + c] = acc;
+                }
+            }
+            let mut slot = self.bp_ptr[bi];
+            for ca in 0..nc {
+                for cb in ca..nc {
+                    let mut acc = 0.0;
+                    for r in 0..d {
+                        acc += gb[r * nc + ca] * og[r * nc + cb];
+                    }
+                    kv[self.bp[slot]] += acc;
+                    slot += 1;
+                }
+            }
+        }
+        for i in 0..n {
+            kv[self.diag_pos[i]] += reg;
+        }
+        for e in 0..ne {
+            kv[self.diag_pos[n + e]] -= reg;
+        }
+        if kv.iter().any(|v| !v.is_finite()) {
+            return Err("non-finite reduced system".into());
+        }
+        self.ldl
+            .factor(
+                &self.k_colptr,
+                &self.k_rowidx,
+                &self.kv,
+                &self.signs,
+                reg.max(1e-12),
+                1e-13,
+            )
+            .map_err(|e| format!("LDL^T factorisation failed: {e}"))?;
+        Ok(())
+    }
+
+    /// Solves the reduced system for `w.rhs` into `w.sol`.
+    fn reduced_solve(&mut self) {
+        let mut sol = std::mem::take(&mut self.w.sol);
+        for (i, &pi) in self.perm_inv.iter().enumerate() {
+            sol[pi] = self.w.rhs[i];
+        }
+        self.ldl.solve(&mut sol);
+        for (i, &pi) in self.perm_inv.iter().enumerate() {
+            self.w.rhs[i] = sol[pi];
+        }
+        sol.copy_from_slice(&self.w.rhs);
+        self.w.sol = sol;
+    }
+
+    /// Solves `[P A_e^T G^T; A_e 0 0; G 0 -W^2] [x; y; z] = [r1; r2; r3]` by
+    /// eliminating `z = W^-2 (G x - r3)`.
+    #[allow(clippy::too_many_arguments)]
+    fn block_solve(
+        &mut self,
+        r1: &[f64],
+        r2: &[f64],
+        r3: &[f64],
+        x: &mut [f64],
+        y: &mut [f64],
+        z: &mut [f64],
+    ) {
+        let n = self.n;
+        for (bi, b) in self.blocks.iter().enumerate() {
+            let r = b.start..b.start + b.dim;
+            omega_mul(
+                &self.w.wbar[r.clone()],
+                self.w.eta[bi],
+                &r3[r.clone()],
+                &mut z[r],
+            );
+        }
+        let mut rhs = std::mem::take(&mut self.w.rhs);
+        rhs[..n].copy_from_slice(r1);
+        self.gt_mul_add(z, &mut rhs[..n]);
+        rhs[n..].copy_from_slice(r2);
+        self.w.rhs = rhs;
+        self.reduced_solve();
+        x.copy_from_slice(&self.w.sol[..n]);
+        y.copy_from_slice(&self.w.sol[n..]);
+        self.g_mul(x, z);
+        for i in 0..self.ni {
+            z[i] -= r3[i];
+        }
+        let mut t = std::mem::take(&mut self.w.om_t);
+        for (bi, b) in self.blocks.iter().enumerate() {
+            let r = b.start..b.start + b.dim;
+            omega_mul(
+                &self.w.wbar[r.clone()],
+                self.w.eta[bi],
+                &z[r.clone()],
+                &mut t[r],
+            );
+        }
+        z.copy_from_slice(&t);
+        self.w.om_t = t;
+    }
+
+    /// One Newton solve (see [`IpmBackend`]): residuals in `w.rx/ry/rz`,
+    /// the complementarity right-hand side in `w.ds_rhs`; the direction
+    /// lands in `w.dx/dy/dz/ds`.
+    fn newton(&mut self, qp: &ConicQp<'_>, refinement: usize) {
+        let (n, ne) = (self.n, self.ne);
+        // u = lambda \ d_s (into t1), then t2 = r_z + W u.
+        let mut t1 = std::mem::take(&mut self.w.t1);
+        let mut t2 = std::mem::take(&mut self.w.t2);
+        for (bi, b) in self.blocks.iter().enumerate() {
+            let r = b.start..b.start + b.dim;
+            jordan_div(
+                &self.w.lam[r.clone()],
+                &self.w.ds_rhs[r.clone()],
+                &mut t1[r.clone()],
+            );
+            scale_w(
+                &self.w.wbar[r.clone()],
+                self.w.eta[bi],
+                &t1[r.clone()],
+                &mut t2[r.clone()],
+            );
+            for i in r {
+                t2[i] += self.w.rz[i];
+            }
+        }
+        // The full system [P A_e^T G^T; A_e 0 0; G 0 -W^2] [dx; dy; dz] =
+        // [-r_x; -r_y; -t2], by the reduced elimination, refined on the full
+        // system (the elimination alone loses accuracy in dz where W^-2 is
+        // large).
+        let mut f1 = std::mem::take(&mut self.w.f1);
+        let mut f2 = std::mem::take(&mut self.w.f2);
+        let mut f3 = std::mem::take(&mut self.w.f3);
+        for i in 0..n {
+            f1[i] = -self.w.rx[i];
+        }
+        for e in 0..ne {
+            f2[e] = -self.w.ry[e];
+        }
+        for i in 0..self.ni {
+            f3[i] = -t2[i];
+        }
+        let (mut dx, mut dy, mut dz) = (
+            std::mem::take(&mut self.w.dx),
+            std::mem::take(&mut self.w.dy),
+            std::mem::take(&mut self.w.dz),
+        );
+        self.block_solve(&f1, &f2, &f3, &mut dx, &mut dy, &mut dz);
+        let scale = 1.0 + inf_norm(&f1).max(inf_norm(&f2)).max(inf_norm(&f3));
+        let mut gdx = std::mem::take(&mut self.w.ds);
+        for _ in 0..refinement {
+            // Residuals of the full system.
+            sym_upper_mul(qp.p, &dx, &mut f1);
+            self.et_mul_add(&dy, &mut f1);
+            self.gt_mul_add(&dz, &mut f1);
+            for i in 0..n {
+                f1[i] = -self.w.rx[i] - f1[i];
+            }
+            self.e_mul(&dx, &mut f2);
+            for e in 0..ne {
+                f2[e] = -self.w.ry[e] - f2[e];
+            }
+            self.g_mul(&dx, &mut f3);
+            for (bi, b) in self.blocks.iter().enumerate() {
+                let r = b.start..b.start + b.dim;
+                w2_mul(
+                    &self.w.wbar[r.clone()],
+                    self.w.eta[bi],
+                    &dz[r.clone()],
+                    &mut gdx[r],
+                );
+            }
+            for i in 0..self.ni {
+                f3[i] = -t2[i] - (f3[i] - gdx[i]);
+            }
+            let worst = inf_norm(&f1).max(inf_norm(&f2)).max(inf_norm(&f3));
+            if worst <= (1e-15 * scale).max(self.w.ref_tol) {
+                break;
+            }
+            let (mut cx, mut cy, mut cz) = (
+                std::mem::take(&mut self.w.cx),
+                std::mem::take(&mut self.w.cy),
+                std::mem::take(&mut self.w.cz),
+            );
+            self.block_solve(&f1, &f2, &f3, &mut cx, &mut cy, &mut cz);
+            dx.iter_mut().zip(&cx).for_each(|(a, b)| *a += b);
+            dy.iter_mut().zip(&cy).for_each(|(a, b)| *a += b);
+            dz.iter_mut().zip(&cz).for_each(|(a, b)| *a += b);
+            self.w.cx = cx;
+            self.w.cy = cy;
+            self.w.cz = cz;
+        }
+        self.w.dx = dx;
+        self.w.dy = dy;
+        self.w.f1 = f1;
+        self.w.f2 = f2;
+        self.w.f3 = f3;
+        // ds from the linearised primal rows (exact there, whatever the
+        // conditioning of W): G dx + ds = -r_z.
+        self.g_mul(&self.w.dx, &mut gdx);
+        for i in 0..self.ni {
+            gdx[i] = -self.w.rz[i] - gdx[i];
+        }
+        self.w.dz = dz;
+        self.w.ds = gdx;
+        self.w.t1 = t1;
+        self.w.t2 = t2;
+    }
+
+    fn solve(&mut self, qp: &ConicQp<'_>, set: &IpmSettings) -> Result<QpSolution, String> {
+        let (n, ne, ni) = (self.n, self.ne, self.ni);
+        let (q, b) = (qp.q, qp.b);
+        let av = qp.a.val();
+        let reg = set.regularization;
+        let nu = self.blocks.len().max(1) as f64;
+        for (v, &k) in self.e_val.iter_mut().zip(&self.e_src) {
+            *v = av[k];
+        }
+        for (v, &k) in self.g_val.iter_mut().zip(&self.g_src) {
+            *v = av[k];
+        }
+        let h: Vec<f64> = self.in_row.iter().map(|&r| b[r]).collect();
+        let be: Vec<f64> = self.eq_row.iter().map(|&r| b[r]).collect();
+        let inf = |v: &[f64]| v.iter().fold(0.0f64, |a, x| a.max(x.abs()));
+        let (nq, nb) = (inf(q), inf(b));
+
+        // Initial point: the least-squares solve with W = I, then both
+        // s = h - G x and z = G x - h moved into their cones.
+        self.factor(qp, true, reg)?;
+        {
+            let mut rhs = std::mem::take(&mut self.w.rhs);
+            rhs[..n].iter_mut().for_each(|v| *v = 0.0);
+            self.gt_mul_add(&h, &mut rhs[..n]);
+            for i in 0..n {
+                rhs[i] -= q[i];
+            }
+            rhs[n..].copy_from_slice(&be);
+            self.w.rhs = rhs;
+        }
+        self.reduced_solve();
+        self.w.x.copy_from_slice(&self.w.sol[..n]);
+        self.w.y.copy_from_slice(&self.w.sol[n..]);
+        let mut gx = std::mem::take(&mut self.w.t1);
+        self.g_mul(&self.w.x, &mut gx);
+        for i in 0..ni {
+            self.w.s[i] = h[i] - gx[i];
+            self.w.z[i] = gx[i] - h[i];
+        }
+        self.w.t1 = gx;
+        for v in [&mut self.w.s, &mut self.w.z] {
+            let margin = self
+                .blocks
+                .iter()
+                .map(|b| cone_margin(&v[b.start..b.start + b.dim]))
+                .fold(f64::INFINITY, f64::min);
+            if margin < 1.0 {
+                for blk in &self.blocks {
+                    v[blk.start] += 1.0 - margin;
+                }
+            }
+        }
+
+        for iter in 0..set.max_iter {
+            // Residuals.
+            let w = &mut self.w;
+            let mut rx = std::mem::take(&mut w.rx);
+            let mut ry = std::mem::take(&mut w.ry);
+            let mut rz = std::mem::take(&mut w.rz);
+            sym_upper_mul(qp.p, &self.w.x, &mut rx);
+            let pobj: f64 = (0..n).map(|i| (0.5 * rx[i] + q[i]) * self.w.x[i]).sum();
+            for i in 0..n {
+                rx[i] += q[i];
+            }
+            self.et_mul_add(&self.w.y, &mut rx);
+            self.gt_mul_add(&self.w.z, &mut rx);
+            self.e_mul(&self.w.x, &mut ry);
+            for e in 0..ne {
+                ry[e] -= be[e];
+            }
+            self.g_mul(&self.w.x, &mut rz);
+            for i in 0..ni {
+                rz[i] += self.w.s[i] - h[i];
+            }
+            let gap: f64 = self.w.s.iter().zip(&self.w.z).map(|(a, b)| a * b).sum();
+            let mu = gap / nu;
+            let (dres, pres) = (inf(&rx), inf(&ry).max(inf(&rz)));
+            self.w.rx = rx;
+            self.w.ry = ry;
+            self.w.rz = rz;
+            if !(dres.is_finite() && pres.is_finite() && gap.is_finite()) {
+                return Err("non-finite interior-point iterate".into());
+            }
+            if dres <= set.tol_feas * (1.0 + nq)
+                && pres <= set.tol_feas * (1.0 + nb)
+                && gap <= set.tol_gap * (1.0 + pobj.abs())
+            {
+                let x = self.w.x.clone();
+                let mut z = vec![0.0; qp.b.len()];
+                for (e, &r) in self.eq_row.iter().enumerate() {
+                    z[r] = self.w.y[e];
+                }
+                for (i, &r) in self.in_row.iter().enumerate() {
+                    z[r] = self.w.z[i];
+                }
+                return Ok(QpSolution {
+                    x,
+                    z,
+                    status: QpStatus::Solved,
+                    iterations: iter,
+                });
+            }
+            // The Newton system needs solving only well below the residuals
+            // this iteration reduces.
+            self.w.ref_tol = set.refinement_ratio * dres.max(pres).max(mu);
+            // Scaling.
+            for (bi, blk) in self.blocks.iter().enumerate() {
+                let r = blk.start..blk.start + blk.dim;
+                let Some(eta) = nt_scaling(
+                    &self.w.s[r.clone()],
+                    &self.w.z[r.clone()],
+                    &mut self.w.wbar[r.clone()],
+                ) else {
+                    return Err("iterate left its cone".into());
+                };
+                self.w.eta[bi] = eta;
+                scale_w(
+                    &self.w.wbar[r.clone()],
+                    eta,
+                    &self.w.z[r.clone()],
+                    &mut self.w.lam[r],
+                );
+            }
+            self.factor(qp, false, reg)?;
+            // Predictor.
+            for blk in &self.blocks {
+                let r = blk.start..blk.start + blk.dim;
+                jordan_mul(
+                    &self.w.lam[r.clone()],
+                    &self.w.lam[r.clone()],
+                    &mut self.w.ds_rhs[r.clone()],
+                );
+                for i in r {
+                    self.w.ds_rhs[i] = -self.w.ds_rhs[i];
+                }
+            }
+            self.newton(qp, set.refinement);
+            std::mem::swap(&mut self.w.dx, &mut self.w.dxa);
+            std::mem::swap(&mut self.w.dy, &mut self.w.dya);
+            std::mem::swap(&mut self.w.dz, &mut self.w.dza);
+            std::mem::swap(&mut self.w.ds, &mut self.w.dsa);
+            let alpha_a = self
+                .max_step(&self.w.s, &self.w.dsa)
+                .min(self.max_step(&self.w.z, &self.w.dza))
+                .min(1.0);
+            let gap_a: f64 = (0..ni)
+                .map(|i| {
+                    (self.w.s[i] + alpha_a * self.w.dsa[i])
+                        * (self.w.z[i] + alpha_a * self.w.dza[i])
+                })
+                .sum();
+            let sigma = if gap > 0.0 {
+                (gap_a / gap).clamp(0.0, 1.0).powi(3)
+            } else {
+                0.0
+            };
+            // Corrector: d_s = -lambda o lambda - (W^-1 ds_a) o (W dz_a) + sigma mu e.
+            for (bi, blk) in self.blocks.iter().enumerate() {
+                let r = blk.start..blk.start + blk.dim;
+                let eta = self.w.eta[bi];
+                scale_winv(
+                    &self.w.wbar[r.clone()],
+                    eta,
+                    &self.w.dsa[r.clone()],
+                    &mut self.w.t1[r.clone()],
+                );
+                scale_w(
+                    &self.w.wbar[r.clone()],
+                    eta,
+                    &self.w.dza[r.clone()],
+                    &mut self.w.t2[r.clone()],
+                );
+                let corr = &mut self.w.corr[..blk.dim];
+                jordan_mul(&self.w.t1[r.clone()], &self.w.t2[r.clone()], corr);
+                jordan_mul(
+                    &self.w.lam[r.clone()],
+                    &self.w.lam[r.clone()],
+                    &mut self.w.ds_rhs[r.clone()],
+                );
+                for (k, i) in r.enumerate() {
+                    self.w.ds_rhs[i] = -self.w.ds_rhs[i] - corr[k];
+                }
+                self.w.ds_rhs[blk.start] += sigma * mu;
+            }
+            self.newton(qp, set.refinement);
+            let alpha = (0.99
+                * self
+                    .max_step(&self.w.s, &self.w.ds)
+                    .min(self.max_step(&self.w.z, &self.w.dz)))
+            .min(1.0);
+            let w = &mut self.w;
+            for i in 0..n {
+                w.x[i] += alpha * w.dx[i];
+            }
+            for e in 0..ne {
+                w.y[e] += alpha * w.dy[e];
+            }
+            for i in 0..ni {
+                w.s[i] += alpha * w.ds[i];
+                w.z[i] += alpha * w.dz[i];
+            }
+        }
+        Err(format!(
+            "no convergence in {} interior-point iterations",
+            set.max_iter
+        ))
+    }
+
+    /// Largest `alpha` with `v + alpha dv` in every cone.
+    fn max_step(&self, v: &[f64], dv: &[f64]) -> f64 {
+        self.blocks
+            .iter()
+            .map(|b| {
+                let r = b.start..b.start + b.dim;
+                cone_step(&v[r.clone()], &dv[r])
+            })
+            .fold(f64::INFINITY, f64::min)
+    }
+}
+
+fn inf_norm(v: &[f64]) -> f64 {
+    v.iter().fold(0.0f64, |a, x| a.max(x.abs()))
+}
+
+/// `out = W^2 v = eta^2 (2 w w^T - J) v`.
+fn w2_mul(wbar: &[f64], eta: f64, v: &[f64], out: &mut [f64]) {
+    let wv: f64 = wbar.iter().zip(v).map(|(a, b)| a * b).sum();
+    let e2 = eta * eta;
+    out[0] = e2 * (2.0 * wbar[0] * wv - v[0]);
+    for i in 1..v.len() {
+        out[i] = e2 * (2.0 * wbar[i] * wv + v[i]);
+    }
+}
+
+/// The upper-triangle CSC pattern of `pairs` (`(row, col)`, `row <= col`),
+/// sorted and deduplicated in place.
+fn upper_csc(n: usize, pairs: &mut Vec<(usize, usize)>) -> (Vec<usize>, Vec<usize>) {
+    pairs.sort_unstable_by_key(|&(i, j)| (j, i));
+    pairs.dedup();
+    let mut col_ptr = vec![0usize; n + 1];
+    for &(_, j) in pairs.iter() {
+        col_ptr[j + 1] += 1;
+    }
+    for j in 0..n {
+        col_ptr[j + 1] += col_ptr[j];
+    }
+    (col_ptr, pairs.iter().map(|&(i, _)| i).collect())
+}
+
+/// `out = P x` for `P` given by its upper triangle.
+fn sym_upper_mul(p: SparseColMatRef<'_, usize, f64>, x: &[f64], out: &mut [f64]) {
+    out.iter_mut().for_each(|o| *o = 0.0);
+    let s = p.symbolic();
+    let (cp, ri, v) = (s.col_ptr(), s.row_idx(), p.val());
+    for j in 0..p.ncols() {
+        for k in cp[j]..cp[j + 1] {
+            let i = ri[k];
+            out[i] += v[k] * x[j];
+            if i != j {
+                out[j] += v[k] * x[i];
+            }
+        }
+    }
+}
+
+/// `v_0 - |v_1|` (for one row, `v_0`): positive inside the cone.
+fn cone_margin(v: &[f64]) -> f64 {
+    v[0] - v[1..].iter().map(|a| a * a).sum::<f64>().sqrt()
+}
+
+/// The Jordan product `u o v = (u^T v, u_0 v_1 + v_0 u_1)`.
+fn jordan_mul(u: &[f64], v: &[f64], out: &mut [f64]) {
+    out[0] = u.iter().zip(v).map(|(a, b)| a * b).sum();
+    for i in 1..u.len() {
+        out[i] = u[0] * v[i] + v[0] * u[i];
+    }
+}
+
+/// Solves `lambda o u = d` for `u` (the inverse of the arrow matrix).
+fn jordan_div(lam: &[f64], d: &[f64], out: &mut [f64]) {
+    let l0 = lam[0];
+    let l1d1: f64 = lam[1..].iter().zip(&d[1..]).map(|(a, b)| a * b).sum();
+    let det = l0 * l0 - lam[1..].iter().map(|a| a * a).sum::<f64>();
+    out[0] = (l0 * d[0] - l1d1) / det;
+    for i in 1..lam.len() {
+        out[i] = (-lam[i] * d[0] + (det / l0) * d[i] + lam[i] * l1d1 / l0) / det;
+    }
+}
+
+/// Nesterov-Todd scaling point of `(s, z)`: writes the normalised `w_bar`
+/// (`w_bar^T J w_bar = 1`) and returns `eta`, so that
+/// `W = eta [w0, w1^T; w1, I + w1 w1^T / (1 + w0)]` has `W z = W^-1 s`.
+/// `None` if either is not strictly inside the cone.
+fn nt_scaling(s: &[f64], z: &[f64], wbar: &mut [f64]) -> Option<f64> {
+    let jdot = |v: &[f64]| v[0] * v[0] - v[1..].iter().map(|a| a * a).sum::<f64>();
+    let (ss, zz) = (jdot(s), jdot(z));
+    if !(ss > 0.0 && zz > 0.0 && s[0] > 0.0 && z[0] > 0.0) {
+        return None;
+    }
+    let (sn, zn) = (ss.sqrt(), zz.sqrt());
+    let dot: f64 = s.iter().zip(z).map(|(a, b)| a * b).sum::<f64>() / (sn * zn);
+    let gamma = ((1.0 + dot) / 2.0).sqrt();
+    wbar[0] = (s[0] / sn + z[0] / zn) / (2.0 * gamma);
+    for i in 1..s.len() {
+        wbar[i] = (s[i] / sn - z[i] / zn) / (2.0 * gamma);
+    }
+    Some((ss / zz).sqrt().sqrt())
+}
+
+/// `out = W v`.
+fn scale_w(wbar: &[f64], eta: f64, v: &[f64], out: &mut [f64]) {
+    let w0 = wbar[0];
+    let w1v1: f64 = wbar[1..].iter().zip(&v[1..]).map(|(a, b)| a * b).sum();
+    out[0] = eta * (w0 * v[0] + w1v1);
+    let c = v[0] + w1v1 / (1.0 + w0);
+    for i in 1..v.len() {
+        out[i] = eta * (v[i] + c * wbar[i]);
+    }
+}
+
+/// `out = W^-1 v`.
+fn scale_winv(wbar: &[f64], eta: f64, v: &[f64], out: &mut [f64]) {
+    let w0 = wbar[0];
+    let w1v1: f64 = wbar[1..].iter().zip(&v[1..]).map(|(a, b)| a * b).sum();
+    out[0] = (w0 * v[0] - w1v1) / eta;
+    let c = -v[0] + w1v1 / (1.0 + w0);
+    for i in 1..v.len() {
+        out[i] = (v[i] + c * wbar[i]) / eta;
+    }
+}
+
+/// `out = W^-2 v = eta^-2 (2 J w w^T J - J) v`.
+fn omega_mul(wbar: &[f64], eta: f64, v: &[f64], out: &mut [f64]) {
+    // (J w)^T v
+    let jw_v = wbar[0] * v[0]
+        - wbar[1..]
+            .iter()
+            .zip(&v[1..])
+            .map(|(a, b)| a * b)
+            .sum::<f64>();
+    let e2 = 1.0 / (eta * eta);
+    out[0] = e2 * (2.0 * wbar[0] * jw_v - v[0]);
+    for i in 1..v.len() {
+        out[i] = e2 * (-2.0 * wbar[i] * jw_v + v[i]);
+    }
+}
+
+/// `W^-2` as a dense row-major `dim x dim` matrix.
+fn omega(wbar: &[f64], eta: f64, out: &mut [f64]) {
+    let d = wbar.len();
+    let e2 = 1.0 / (eta * eta);
+    for r in 0..d {
+        let jr = if r == 0 { wbar[0] } else { -wbar[r] };
+        for c in 0..d {
+            let jc = if c == 0 { wbar[0] } else { -wbar[c] };
+            let j = if r != c {
+                0.0
+            } else if r == 0 {
+                1.0
+            } else {
+                -1.0
+            };
+            out[r * d + c] = e2 * (2.0 * jr * jc - j);
+        }
+    }
+}
+
+/// Largest `alpha >= 0` with `v + alpha dv` in the cone (`v` inside it):
+/// the first root of `(v + a dv)^T J (v + a dv) = 0`.
+fn cone_step(v: &[f64], dv: &[f64]) -> f64 {
+    let jdot = |a: &[f64], b: &[f64]| {
+        a[0] * b[0] - a[1..].iter().zip(&b[1..]).map(|(x, y)| x * y).sum::<f64>()
+    };
+    if v.len() == 1 {
+        return if dv[0] < 0.0 {
+            -v[0] / dv[0]
+        } else {
+            f64::INFINITY
+        };
+    }
+    let (a, b, c) = (jdot(dv, dv), jdot(v, dv), jdot(v, v));
+    let disc = b * b - a * c;
+    if disc < 0.0 {
+        return f64::INFINITY;
+    }
+    let denom = -b + disc.sqrt();
+    if denom <= 0.0 {
+        // No root ahead: the ray cannot leave the cone without crossing
+        // its boundary (or apex), where the quadratic vanishes.
+        return f64::INFINITY;
+    }
+    c / denom
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use faer::sparse::{SparseColMat, Triplet};
+    use proptest::prelude::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    /// A point strictly inside the cone of dimension `d`.
+    fn interior(rng: &mut ChaCha8Rng, d: usize) -> Vec<f64> {
+        let mut v: Vec<f64> = (0..d).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let tail = v[1..].iter().map(|a| a * a).sum::<f64>().sqrt();
+        v[0] = tail + rng.random_range(0.01..1.0);
+        v
+    }
+
+    proptest! {
+        /// The Nesterov-Todd scaling and the Jordan algebra: `W z = W^-1 s`,
+        /// `W^2 W^-2 = I`, division inverts the product, and the step to the
+        /// boundary lands on it.
+        #[test]
+        fn cone_algebra_identities(seed in 0u64..10_000, d in 1usize..6) {
+            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            let (s, z) = (interior(&mut rng, d), interior(&mut rng, d));
+            let mut w = vec![0.0; d];
+            let eta = nt_scaling(&s, &z, &mut w).expect("interior");
+            let jw = w[0] * w[0] - w[1..].iter().map(|a| a * a).sum::<f64>();
+            prop_assert!((jw - 1.0).abs() < 1e-9);
+            let (mut wz, mut winv_s) = (vec![0.0; d], vec![0.0; d]);
+            scale_w(&w, eta, &z, &mut wz);
+            scale_winv(&w, eta, &s, &mut winv_s);
+            let v: Vec<f64> = (0..d).map(|_| rng.random_range(-1.0..1.0)).collect();
+            let (mut a, mut b) = (vec![0.0; d], vec![0.0; d]);
+            w2_mul(&w, eta, &v, &mut a);
+            omega_mul(&w, eta, &a, &mut b);
+            let mut dense = vec![0.0; d * d];
+            omega(&w, eta, &mut dense);
+            let mut wvw = vec![0.0; d];
+            let mut tmp = vec![0.0; d];
+            scale_w(&w, eta, &v, &mut tmp);
+            scale_w(&w, eta, &tmp, &mut wvw);
+            for i in 0..d {
+                prop_assert!((wz[i] - winv_s[i]).abs() < 1e-9 * (1.0 + wz[i].abs()));
+                prop_assert!((b[i] - v[i]).abs() < 1e-8);
+                prop_assert!((wvw[i] - a[i]).abs() < 1e-9 * (1.0 + a[i].abs()));
+                let row: f64 = (0..d).map(|j| dense[i * d + j] * a[j]).sum();
+                prop_assert!((row - v[i]).abs() < 1e-8);
+            }
+            let (mut prod, mut back) = (vec![0.0; d], vec![0.0; d]);
+            jordan_mul(&wz, &v, &mut prod);
+            jordan_div(&wz, &prod, &mut back);
+            for i in 0..d {
+                prop_assert!((back[i] - v[i]).abs() < 1e-8);
+            }
+            let dv: Vec<f64> = (0..d).map(|_| rng.random_range(-3.0..1.0)).collect();
+            let alpha = cone_step(&s, &dv);
+            if alpha.is_finite() {
+                let at: Vec<f64> = (0..d).map(|i| s[i] + alpha * dv[i]).collect();
+                prop_assert!(cone_margin(&at).abs() < 1e-8 * (1.0 + at[0].abs()));
+                let inside: Vec<f64> = (0..d).map(|i| s[i] + 0.9 * alpha * dv[i]).collect();
+                prop_assert!(cone_margin(&inside) > 0.0);
+            } else {
+                let far: Vec<f64> = (0..d).map(|i| s[i] + 1e6 * dv[i]).collect();
+                prop_assert!(cone_margin(&far) >= -1e-6 * far[0].abs());
+            }
+        }
+    }
+
+    /// A random feasible conic QP: `n` variables, `ne` equalities, `nn`
+    /// non-negative rows and one second-order cone of dimension 3, with a
+    /// positive definite `P` (upper triangle).
+    struct RandomQp {
+        p: SparseColMat<usize, f64>,
+        q: Vec<f64>,
+        a: SparseColMat<usize, f64>,
+        b: Vec<f64>,
+        cones: Vec<Cone>,
+    }
+
+    fn random_qp(seed: u64, scale: f64) -> RandomQp {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let (n, ne, nn) = (8, 3, 5);
+        let m: Vec<Vec<f64>> = (0..n)
+            .map(|_| (0..n).map(|_| rng.random_range(-1.0..1.0)).collect())
+            .collect();
+        let mut pt = Vec::new();
+        for j in 0..n {
+            for i in 0..=j {
+                let mut v: f64 = (0..n).map(|r| m[r][i] * m[r][j]).sum();
+                if i == j {
+                    v += 0.1;
+                }
+                pt.push(Triplet::new(i, j, scale * v));
+            }
+        }
+        let rows = ne + nn + 3;
+        let x0: Vec<f64> = (0..n).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let mut at = Vec::new();
+        let mut b = vec![0.0; rows];
+        for r in 0..rows {
+            let mut ax = 0.0;
+            for j in 0..n {
+                if rng.random_range(0.0..1.0) < 0.5 || j == r % n {
+                    let v = rng.random_range(-1.0..1.0);
+                    at.push(Triplet::new(r, j, v));
+                    ax += v * x0[j];
+                }
+            }
+            // b = A x0 + s0 with s0 in the cone (zero on equalities).
+            b[r] = ax;
+        }
+        for r in ne..ne + nn {
+            b[r] += rng.random_range(0.0..0.5);
+        }
+        let s0 = interior(&mut rng, 3);
+        for (i, v) in s0.iter().enumerate() {
+            b[ne + nn + i] += v;
+        }
+        RandomQp {
+            p: SparseColMat::try_new_from_triplets(n, n, &pt).unwrap(),
+            q: (0..n).map(|_| rng.random_range(-2.0..2.0)).collect(),
+            a: SparseColMat::try_new_from_triplets(rows, n, &at).unwrap(),
+            b,
+            cones: vec![Cone::Zero(ne), Cone::Nonneg(nn), Cone::SecondOrder(3)],
+        }
+    }
+
+    impl RandomQp {
+        fn qp(&self) -> ConicQp<'_> {
+            ConicQp {
+                p: self.p.as_ref(),
+                q: &self.q,
+                a: self.a.as_ref(),
+                b: &self.b,
+                cones: &self.cones,
+            }
+        }
+    }
+
+    /// The KKT residuals of `(x, z)` for `qp`: stationarity, primal
+    /// (`b - A x` in the cone, equalities exact), dual cone and
+    /// complementarity.
+    fn kkt(qp: &ConicQp<'_>, x: &[f64], z: &[f64]) -> f64 {
+        let n = x.len();
+        let mut r = vec![0.0; n];
+        sym_upper_mul(qp.p, x, &mut r);
+        for i in 0..n {
+            r[i] += qp.q[i];
+        }
+        let a = qp.a;
+        let sym = a.symbolic();
+        let mut ax = vec![0.0; qp.b.len()];
+        for j in 0..n {
+            for k in sym.col_ptr()[j]..sym.col_ptr()[j + 1] {
+                let i = sym.row_idx()[k];
+                r[j] += a.val()[k] * z[i];
+                ax[i] += a.val()[k] * x[j];
+            }
+        }
+        let s: Vec<f64> = (0..qp.b.len()).map(|i| qp.b[i] - ax[i]).collect();
+        let mut worst = inf_norm(&r);
+        let mut row = 0;
+        for c in qp.cones {
+            let rr = row..row + c.dim();
+            match c {
+                Cone::Zero(_) => worst = worst.max(inf_norm(&s[rr.clone()])),
+                Cone::Nonneg(_) => {
+                    for i in rr.clone() {
+                        worst = worst.max((-s[i]).max(0.0)).max((-z[i]).max(0.0));
+                    }
+                }
+                Cone::SecondOrder(_) => {
+                    worst = worst
+                        .max((-cone_margin(&s[rr.clone()])).max(0.0))
+                        .max((-cone_margin(&z[rr.clone()])).max(0.0));
+                }
+            }
+            if !matches!(c, Cone::Zero(_)) {
+                let gap: f64 = rr.clone().map(|i| s[i] * z[i]).sum();
+                worst = worst.max(gap.abs());
+            }
+            row += c.dim();
+        }
+        worst
+    }
+
+    fn objective(qp: &ConicQp<'_>, x: &[f64]) -> f64 {
+        let mut px = vec![0.0; x.len()];
+        sym_upper_mul(qp.p, x, &mut px);
+        (0..x.len())
+            .map(|i| 0.5 * px[i] * x[i] + qp.q[i] * x[i])
+            .sum()
+    }
+
+    /// Random feasible conic QPs over six orders of magnitude of scale:
+    /// solved here (no fallback) to KKT residuals below `1e-8`, at the
+    /// solution Clarabel finds.
+    #[test]
+    fn random_qps_match_clarabel() {
+        let mut ipm = IpmBackend {
+            settings: IpmSettings {
+                fallback: false,
+                ..IpmSettings::default()
+            },
+            ..IpmBackend::default()
+        };
+        let mut clar = ClarabelBackend::default();
+        for seed in 0..60 {
+            let scale = 10f64.powi((seed % 7) as i32 - 3);
+            let r = random_qp(seed, scale);
+            let qp = r.qp();
+            let a = ipm.solve(&qp);
+            let c = clar.solve(&qp);
+            assert_eq!(a.status, QpStatus::Solved, "seed {seed}");
+            assert_eq!(c.status, QpStatus::Solved, "seed {seed}");
+            let res = kkt(&qp, &a.x, &a.z);
+            let size = 1.0 + inf_norm(&a.z) + inf_norm(&a.x);
+            assert!(res < 1e-8 * size, "seed {seed}: KKT residual {res:e}");
+            let (ja, jc) = (objective(&qp, &a.x), objective(&qp, &c.x));
+            assert!(
+                (ja - jc).abs() < 1e-7 * (1.0 + jc.abs()),
+                "seed {seed}: {ja} vs {jc}"
+            );
+            // The objective is (0.1 scale)-strongly convex, so two points
+            // with KKT residuals r are within about sqrt(r size / (0.1 scale))
+            // of the solution.
+            let r = res.max(kkt(&qp, &c.x, &c.z));
+            let tol_x = 10.0 * (r * size / (0.1 * scale)).sqrt() + 1e-12;
+            for i in 0..a.x.len() {
+                assert!(
+                    (a.x[i] - c.x[i]).abs() < tol_x,
+                    "seed {seed} x[{i}]: {} vs {} (KKT here {res:e}, Clarabel's {:e})",
+                    a.x[i],
+                    c.x[i],
+                    kkt(&qp, &c.x, &c.z)
+                );
+            }
+        }
+        assert_eq!(ipm.counts, (60, 0));
+    }
+
+    /// The second subproblem of one pattern reuses the first's analysis and
+    /// still solves its own values.
+    #[test]
+    fn reuses_the_pattern_analysis() {
+        let mut ipm = IpmBackend::default();
+        let r1 = random_qp(7, 1.0);
+        let mut r2 = random_qp(7, 1.0);
+        r2.q.iter_mut().for_each(|v| *v = -*v);
+        let s1 = ipm.solve(&r1.qp());
+        assert!(ipm.setup.is_some());
+        let s2 = ipm.solve(&r2.qp());
+        let c2 = ClarabelBackend::default().solve(&r2.qp());
+        assert_eq!(
+            (s1.status, s2.status.clone()),
+            (QpStatus::Solved, QpStatus::Solved)
+        );
+        assert!(s1.x != s2.x);
+        for i in 0..s2.x.len() {
+            assert!((s2.x[i] - c2.x[i]).abs() < 1e-6);
+        }
+        assert_eq!(ipm.counts, (2, 0));
+    }
+
+    /// An infeasible subproblem is not solved here: with the fallback,
+    /// Clarabel says it is infeasible; without, the status says why.
+    #[test]
+    fn infeasible_subproblems_go_to_the_fallback() {
+        // x >= 1 and x <= -1.
+        let p = SparseColMat::try_new_from_triplets(1, 1, &[Triplet::new(0, 0, 1.0)]).unwrap();
+        let a = SparseColMat::try_new_from_triplets(
+            2,
+            1,
+            &[Triplet::new(0, 0, -1.0), Triplet::new(1, 0, 1.0)],
+        )
+        .unwrap();
+        let (q, b, cones) = (vec![0.0], vec![-1.0, -1.0], vec![Cone::Nonneg(2)]);
+        let qp = ConicQp {
+            p: p.as_ref(),
+            q: &q,
+            a: a.as_ref(),
+            b: &b,
+            cones: &cones,
+        };
+        let mut ipm = IpmBackend::default();
+        assert_eq!(ipm.solve(&qp).status, QpStatus::Infeasible);
+        assert_eq!(ipm.counts, (0, 1));
+        assert!(ipm.last_fallback.is_some());
+        ipm.settings.fallback = false;
+        assert!(matches!(ipm.solve(&qp).status, QpStatus::Failed(_)));
+    }
+}

@@ -1,0 +1,236 @@
+//! A sparse `L D L^T` factorisation for a fixed pattern: the symbolic work
+//! (elimination tree, the pattern of every row of `L` and where each entry
+//! goes) is done once, so a numeric factorisation is only its
+//! floating-point work, with no allocation.
+//!
+//! Up-looking (row by row, as in QDLDL), for symmetric quasi-definite
+//! matrices given by their upper triangle in CSC form, already in the
+//! elimination order. Pivots of the wrong sign or too small are replaced
+//! (dynamic regularisation), as interior-point KKT systems need.
+
+/// The symbolic and numeric factor.
+#[derive(Clone, Debug)]
+pub(crate) struct Ldl {
+    n: usize,
+    /// `L` (strictly lower, unit diagonal implied) in CSC.
+    lp: Vec<usize>,
+    li: Vec<usize>,
+    lx: Vec<f64>,
+    d: Vec<f64>,
+    /// Row `k`'s pattern in `L` (ascending columns) and the index in `lx`
+    /// of each of its entries.
+    rp: Vec<usize>,
+    rcol: Vec<usize>,
+    rpos: Vec<usize>,
+    /// Dense work vector.
+    y: Vec<f64>,
+}
+
+impl Ldl {
+    /// Symbolic analysis of the upper-triangular CSC pattern (`col_ptr`,
+    /// `row_idx`, rows sorted within each column, diagonal present).
+    pub(crate) fn new(n: usize, col_ptr: &[usize], row_idx: &[usize]) -> Self {
+        const NONE: usize = usize::MAX;
+        // Elimination tree and the pattern of each row of L.
+        let mut parent = vec![NONE; n];
+        let mut mark = vec![NONE; n];
+        let mut rp = vec![0usize; n + 1];
+        let mut rcol: Vec<usize> = Vec::new();
+        let mut count = vec![0usize; n];
+        for k in 0..n {
+            mark[k] = k;
+            let start = rcol.len();
+            for &i0 in &row_idx[col_ptr[k]..col_ptr[k + 1]] {
+                let mut i = i0;
+                if i >= k {
+                    continue;
+                }
+                while mark[i] != k {
+                    if parent[i] == NONE {
+                        parent[i] = k;
+                    }
+                    mark[i] = k;
+                    rcol.push(i);
+                    count[i] += 1;
+                    i = parent[i];
+                }
+            }
+            rcol[start..].sort_unstable();
+            rp[k + 1] = rcol.len();
+        }
+        let mut lp = vec![0usize; n + 1];
+        for i in 0..n {
+            lp[i + 1] = lp[i] + count[i];
+        }
+        // Column i's entries are filled in increasing row order.
+        let mut next = lp.clone();
+        let mut li = vec![0usize; lp[n]];
+        let mut rpos = vec![0usize; rcol.len()];
+        for k in 0..n {
+            for q in rp[k]..rp[k + 1] {
+                let i = rcol[q];
+                rpos[q] = next[i];
+                li[next[i]] = k;
+                next[i] += 1;
+            }
+        }
+        Self {
+            n,
+            lx: vec![0.0; lp[n]],
+            lp,
+            li,
+            d: vec![0.0; n],
+            rp,
+            rcol,
+            rpos,
+            y: vec![0.0; n],
+        }
+    }
+
+    /// Numeric factorisation of the matrix with values `vals` (in the
+    /// pattern given to [`Ldl::new`]). A pivot `d_k` with
+    /// `signs[k] * d_k < eps` becomes `signs[k] * delta`; returns how many
+    /// did, or an error if a pivot is not finite.
+    pub(crate) fn factor(
+        &mut self,
+        col_ptr: &[usize],
+        row_idx: &[usize],
+        vals: &[f64],
+        signs: &[i8],
+        delta: f64,
+        eps: f64,
+    ) -> Result<usize, String> {
+        let Self {
+            n,
+            lp,
+            li,
+            lx,
+            d,
+            rp,
+            rcol,
+            rpos,
+            y,
+        } = self;
+        let mut fixed = 0;
+        for k in 0..*n {
+            let mut dk = 0.0;
+            let (c0, c1) = (col_ptr[k], col_ptr[k + 1]);
+            for (&i, &v) in row_idx[c0..c1].iter().zip(&vals[c0..c1]) {
+                if i < k {
+                    y[i] = v;
+                } else if i == k {
+                    dk = v;
+                }
+            }
+            let (q0, q1) = (rp[k], rp[k + 1]);
+            for (&i, &end) in rcol[q0..q1].iter().zip(&rpos[q0..q1]) {
+                let yi = y[i];
+                y[i] = 0.0;
+                let lo = lp[i];
+                let (rows, done) = (&li[lo..end], &lx[lo..end]);
+                for (&r, &l) in rows.iter().zip(done) {
+                    y[r] -= l * yi;
+                }
+                let lki = yi / d[i];
+                lx[end] = lki;
+                dk -= yi * lki;
+            }
+            let s = f64::from(signs[k]);
+            if !dk.is_finite() {
+                return Err(format!("pivot {k} is not finite"));
+            }
+            if s * dk < eps {
+                dk = s * delta;
+                fixed += 1;
+            }
+            d[k] = dk;
+        }
+        Ok(fixed)
+    }
+
+    /// Solves `L D L^T x = b` in place.
+    pub(crate) fn solve(&self, b: &mut [f64]) {
+        let n = self.n;
+        for i in 0..n {
+            let bi = b[i];
+            if bi != 0.0 {
+                let (lo, hi) = (self.lp[i], self.lp[i + 1]);
+                for (&r, &l) in self.li[lo..hi].iter().zip(&self.lx[lo..hi]) {
+                    b[r] -= l * bi;
+                }
+            }
+        }
+        for (bi, &di) in b.iter_mut().zip(&self.d) {
+            *bi /= di;
+        }
+        for i in (0..n).rev() {
+            let (lo, hi) = (self.lp[i], self.lp[i + 1]);
+            let mut acc = b[i];
+            for (&r, &l) in self.li[lo..hi].iter().zip(&self.lx[lo..hi]) {
+                acc -= l * b[r];
+            }
+            b[i] = acc;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Ldl;
+
+    /// A dense symmetric quasi-definite matrix, factored and solved, against
+    /// the product with the solution.
+    #[test]
+    fn solves_a_quasi_definite_system() {
+        // [H A^T; A -d I] with H positive definite.
+        let n = 6;
+        let h = [
+            [4.0, 1.0, 0.0, 0.5],
+            [1.0, 3.0, 0.2, 0.0],
+            [0.0, 0.2, 2.0, 0.3],
+            [0.5, 0.0, 0.3, 5.0],
+        ];
+        let a = [[1.0, 0.0, 2.0, 0.0], [0.0, 1.0, 0.0, -1.0]];
+        let mut m = vec![vec![0.0; n]; n];
+        for i in 0..4 {
+            for j in 0..4 {
+                m[i][j] = h[i][j];
+            }
+        }
+        for r in 0..2 {
+            for j in 0..4 {
+                m[4 + r][j] = a[r][j];
+                m[j][4 + r] = a[r][j];
+            }
+            m[4 + r][4 + r] = -1e-3;
+        }
+        let (mut cp, mut ri, mut vals) = (vec![0], vec![], vec![]);
+        for j in 0..n {
+            for i in 0..=j {
+                if m[i][j] != 0.0 || i == j {
+                    ri.push(i);
+                    vals.push(m[i][j]);
+                }
+            }
+            cp.push(ri.len());
+        }
+        let mut f = Ldl::new(n, &cp, &ri);
+        let signs = [1, 1, 1, 1, -1, -1];
+        assert_eq!(f.factor(&cp, &ri, &vals, &signs, 1e-12, 0.0).unwrap(), 0);
+        let b = [1.0, -2.0, 0.5, 3.0, 0.25, -1.0];
+        let mut x = b.to_vec();
+        f.solve(&mut x);
+        for i in 0..n {
+            let mx: f64 = (0..n).map(|j| m[i][j] * x[j]).sum();
+            assert!((mx - b[i]).abs() < 1e-12, "row {i}: {mx} vs {}", b[i]);
+        }
+        // A second factorisation with other values reuses the pattern.
+        let vals2: Vec<f64> = vals.iter().map(|v| 2.0 * v).collect();
+        f.factor(&cp, &ri, &vals2, &signs, 1e-12, 0.0).unwrap();
+        let mut x2 = b.to_vec();
+        f.solve(&mut x2);
+        for i in 0..n {
+            assert!((2.0 * x2[i] - x[i]).abs() < 1e-12);
+        }
+    }
+}
