@@ -1,12 +1,13 @@
-//! Criterion benchmarks of the planner: paper-car at K = 40, and the K
-//! sweep K in {20, 40, 80, 160, 320} with dt = 4 / K (problem.md).
+//! Criterion benchmarks of the planner: paper-car at K = 40 (also with each
+//! subproblem backend), and the K sweep K in {20, 40, 80, 160, 320} with
+//! dt = 4 / K (problem.md).
 //!
 //! `cargo bench --bench solve`
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use std::hint::black_box;
 use std::time::Duration;
 use tlqg::paper_car;
-use tlqg::solve::{Settings, solve};
+use tlqg::solve::{ClarabelBackend, InitialGuess, IpmBackend, Settings, solve, solve_with};
 
 fn paper_car_k40(c: &mut Criterion) {
     let problem = paper_car::problem(1.0, 40).unwrap();
@@ -29,5 +30,39 @@ fn k_sweep(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, paper_car_k40, k_sweep);
+/// Paper-car at K = 40 with each conic subproblem backend.
+fn backends_k40(c: &mut Criterion) {
+    let problem = paper_car::problem(1.0, 40).unwrap();
+    let settings = Settings::default();
+    let mut g = c.benchmark_group("backend_k40");
+    g.bench_function("ipm", |b| {
+        let mut qp = IpmBackend::default();
+        b.iter(|| {
+            solve_with(
+                black_box(&problem),
+                &settings,
+                InitialGuess::Default,
+                &mut (),
+                &mut qp,
+            )
+            .unwrap()
+        })
+    });
+    g.bench_function("clarabel", |b| {
+        let mut qp = ClarabelBackend::default();
+        b.iter(|| {
+            solve_with(
+                black_box(&problem),
+                &settings,
+                InitialGuess::Default,
+                &mut (),
+                &mut qp,
+            )
+            .unwrap()
+        })
+    });
+    g.finish();
+}
+
+criterion_group!(benches, paper_car_k40, backends_k40, k_sweep);
 criterion_main!(benches);

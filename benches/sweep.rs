@@ -4,23 +4,28 @@
 //! (default 5), time per iteration and the process's peak resident memory
 //! (Linux `VmHWM`). Used by `benches/peers/compare.py`.
 //!
-//! `cargo bench --bench sweep -- [--repeat N] [--isolate] [K ...]`
+//! `cargo bench --bench sweep -- [--repeat N] [--isolate] [--backend ipm|clarabel] [K ...]`
+//!
+//! `--backend` picks the conic subproblem solver (default `ipm`, the
+//! library's default; `clarabel` for the side-by-side of the two).
 //!
 //! With `--isolate` each K runs in a child process of its own, so that the
 //! peak memory is that K's alone (the long-horizon table of the README:
 //! `cargo bench --bench sweep -- --isolate --repeat 1 250 500 1000 2000`).
 use tlqg::paper_car;
-use tlqg::solve::{Settings, solve};
+use tlqg::solve::{ClarabelBackend, ConicBackend, InitialGuess, IpmBackend, Settings, solve_with};
 
 fn main() {
     let mut repeat = 5usize;
     let mut isolate = false;
+    let mut backend = "ipm".to_string();
     let mut ks = Vec::new();
     let mut args = std::env::args().skip(1);
     while let Some(a) = args.next() {
         match a.as_str() {
             "--repeat" => repeat = args.next().and_then(|v| v.parse().ok()).unwrap_or(5).max(1),
             "--isolate" => isolate = true,
+            "--backend" => backend = args.next().unwrap_or_default(),
             s if s.starts_with("--") => {}
             s => ks.push(s.parse::<usize>().expect("K must be a positive integer")),
         }
@@ -32,7 +37,13 @@ fn main() {
         let exe = std::env::current_exe().expect("own executable");
         for k in ks {
             let out = std::process::Command::new(&exe)
-                .args(["--repeat", &repeat.to_string(), &k.to_string()])
+                .args([
+                    "--repeat",
+                    &repeat.to_string(),
+                    "--backend",
+                    &backend,
+                    &k.to_string(),
+                ])
                 .output()
                 .expect("child runs");
             print!("{}", String::from_utf8_lossy(&out.stdout));
@@ -44,11 +55,19 @@ fn main() {
         max_time: std::time::Duration::from_secs(3600),
         ..Settings::default()
     };
+    let (mut ipm, mut clarabel) = (IpmBackend::default(), ClarabelBackend::default());
+    let qp: &mut dyn ConicBackend = match backend.as_str() {
+        "ipm" => &mut ipm,
+        "clarabel" => &mut clarabel,
+        other => panic!("unknown backend {other:?} (ipm or clarabel)"),
+    };
     for k in ks {
         let problem = paper_car::problem(1.0, k).expect("valid paper-car");
         let mut best = None::<tlqg::solve::Plan<3, 2>>;
         for _ in 0..repeat {
-            let plan = solve(&problem, &settings).expect("solve runs");
+            // (paper-car converges from the default guess: no detour retries.)
+            let plan = solve_with(&problem, &settings, InitialGuess::Default, &mut (), qp)
+                .expect("solve runs");
             if best
                 .as_ref()
                 .is_none_or(|b| plan.timings.total < b.timings.total)
@@ -59,6 +78,7 @@ fn main() {
         let p = best.expect("at least one solve");
         let line = serde_json::json!({
             "solver": "tlqg",
+            "backend": backend,
             "K": k,
             "status": p.status.to_string(),
             "iterations": p.iterations,

@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
 """Side-by-side timing of tlqg and CasADi + IPOPT on paper-car, on this machine.
 
-Runs `cargo bench --bench sweep` (tlqg, best of --repeat solves per K) and
+Runs `cargo bench --bench sweep` (tlqg, best of --repeat solves per K, with
+the default interior-point subproblem backend and with Clarabel) and
 `tlqg_casadi.py` (CasADi + IPOPT, best of --repeat solves per K) for each K,
 then prints a Markdown table with iterations, objectives, solve times and the
 speed-up (IPOPT time / tlqg time).
@@ -35,11 +36,16 @@ def main():
     args = ap.parse_args()
     ks = [str(k) for k in args.K]
 
-    tl = subprocess.run(
-        ["cargo", "bench", "--quiet", "--bench", "sweep", "--", "--repeat", str(args.repeat), *ks],
-        cwd=ROOT, check=True, capture_output=True, text=True,
-    )
-    ours = {r["K"]: r for r in json_lines(tl.stdout)}
+    def sweep(backend):
+        tl = subprocess.run(
+            ["cargo", "bench", "--quiet", "--bench", "sweep", "--",
+             "--repeat", str(args.repeat), "--backend", backend, *ks],
+            cwd=ROOT, check=True, capture_output=True, text=True,
+        )
+        return {r["K"]: r for r in json_lines(tl.stdout)}
+
+    ours = sweep("ipm")
+    clar = sweep("clarabel")
 
     peer = {}
     for k in args.K:
@@ -49,12 +55,14 @@ def main():
         )
         peer[k] = json_lines(p.stdout)[-1]
 
-    print("| K | tlqg iterations | tlqg J | tlqg time (s) | IPOPT iterations | IPOPT J | IPOPT time (s) | speed-up |")
-    print("|---:|---:|---:|---:|---:|---:|---:|---:|")
+    print("| K | tlqg iterations | tlqg J | tlqg time (s) | tlqg with Clarabel (s) "
+          "| IPOPT iterations | IPOPT J | IPOPT time (s) | speed-up |")
+    print("|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for k in args.K:
-        a, b = ours[k], peer[k]
+        a, c, b = ours[k], clar[k], peer[k]
         print(
             f"| {k} | {a['iterations']} | {a['objective']:.7f} | {a['solve_time_s']:.4f} "
+            f"| {c['solve_time_s']:.4f} "
             f"| {b['iterations']} | {b['objective']:.7f} | {b['solve_time_s']:.4f} "
             f"| {b['solve_time_s'] / a['solve_time_s']:.1f}x |"
         )
