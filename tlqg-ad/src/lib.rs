@@ -15,9 +15,11 @@
 //!   `dA/dx`) from [`Dual2`] passes on the diagonal chunk blocks and
 //!   [`Hyper`] passes on the off-diagonal ones;
 //! * **nested** ([`gradient_nested`], [`jacobian_nested`],
-//!   [`jacobian2_nested`]): Jacobians taken *inside* a function that is
-//!   itself being differentiated (the covariance recursion needs
-//!   `A = df/dx` as a differentiable function of the trajectory);
+//!   [`jacobian2_nested`], [`hessian_vector_nested`],
+//!   [`contracted_jacobian_gradient`]): derivatives taken *inside* a
+//!   function that is itself being differentiated (the covariance recursion
+//!   needs `A = df/dx` as a differentiable function of the trajectory), one
+//!   multi-direction pass per argument block;
 //! * **finite-difference checks** ([`check_jacobian`], [`check_gradient`],
 //!   [`FdReport`]): central differences with a relative step, for testing
 //!   any derivative, hand-written or automatic, the way this project tests
@@ -64,8 +66,8 @@ pub use fd::{
     FdError, FdOptions, FdReport, check_gradient, check_jacobian, fd_gradient, fd_jacobian,
 };
 pub use nested::{
-    contracted_jacobian_gradient, gradient_nested, hessian_vector_nested, jacobian_nested,
-    jacobian2_nested,
+    BlockFn, HyperDualSVec, contracted_jacobian_gradient, gradient_nested, hessian_vector_nested,
+    jacobian_nested, jacobian2_nested, lift,
 };
 pub use second::{
     Dual2, HessianWorkspace, Hyper, ScalarFunction, hessian, hessian_weighted, second_derivatives,

@@ -1,156 +1,150 @@
 //! Jacobians taken inside functions that are themselves being differentiated.
 //!
-//! These use one scalar [`Dual`] direction per pass over a base scalar `T`
-//! that may itself be a dual number: the values stay small (two copies of
-//! `T`), which matters when `T` already carries many derivatives.
+//! The base scalar `T` may itself be a dual number (forward over forward,
+//! forward over reverse). Each function makes one pass per argument block
+//! with a multi-direction dual over `T` ([`DualSVec`], [`HyperDualSVec`],
+//! stored inline, no allocation), so the function and its transcendental
+//! calls run once per block rather than once per direction.
 
 use crate::Scalar;
-use nalgebra::{SMatrix, SVector};
-use num_dual::{Dual, HyperDual};
+use nalgebra::{Const, SMatrix, SVector, U1};
+use num_dual::{Derivative, DualSVec, HyperDualVec};
 
+/// A hyper-dual number with `M` first and `N` second directions over `T`.
+pub type HyperDualSVec<T, const M: usize, const N: usize> = HyperDualVec<T, Const<M>, Const<N>>;
+
+/// The lifted point: `x` with direction `i` seeded on entry `i`.
 #[inline]
-fn seeded<T: Scalar, const N: usize>(x: &SVector<T, N>, dir: Option<usize>) -> SVector<Dual<T>, N> {
-    SVector::from_fn(|i, _| {
-        if Some(i) == dir {
-            Dual::new(x[i], T::from(1.0))
-        } else {
-            Dual::new(x[i], T::from(0.0))
-        }
-    })
+fn seeded<T: Scalar, const N: usize>(x: &SVector<T, N>) -> SVector<DualSVec<T, N>, N> {
+    SVector::from_fn(|i, _| DualSVec::from_re(x[i]).derivative(i))
+}
+
+/// A constant (no directions) lifted to the multi-direction dual.
+#[inline]
+pub fn lift<T: Scalar, const N: usize, const K: usize>(
+    x: &SVector<T, K>,
+) -> SVector<DualSVec<T, N>, K> {
+    x.map(DualSVec::from_re)
 }
 
 /// Value and gradient of a scalar function at a point of any scalar type `T`
-/// (`N` passes; also for `N = 0`).
+/// (one pass; also for `N = 0`).
 pub fn gradient_nested<T: Scalar, const N: usize>(
-    f: impl Fn(&SVector<Dual<T>, N>) -> Dual<T>,
+    f: impl Fn(&SVector<DualSVec<T, N>, N>) -> DualSVec<T, N>,
     x: &SVector<T, N>,
 ) -> (T, SVector<T, N>) {
-    let mut g = SVector::<T, N>::from_element(T::from(0.0));
-    if N == 0 {
-        return (f(&seeded(x, None)).re, g);
-    }
-    let mut val = T::from(0.0);
-    for j in 0..N {
-        let y = f(&seeded(x, Some(j)));
-        val = y.re;
-        g[j] = y.eps;
-    }
-    (val, g)
+    let y = f(&seeded(x));
+    (y.re, y.eps.unwrap_generic(Const::<N>, U1))
 }
 
-/// Value and Jacobian of a vector function at a point of any scalar type `T`.
+/// Value and Jacobian of a vector function at a point of any scalar type `T`
+/// (one pass).
 pub fn jacobian_nested<T: Scalar, const N: usize, const M: usize>(
-    f: impl Fn(&SVector<Dual<T>, N>) -> SVector<Dual<T>, M>,
+    f: impl Fn(&SVector<DualSVec<T, N>, N>) -> SVector<DualSVec<T, N>, M>,
     x: &SVector<T, N>,
 ) -> (SVector<T, M>, SMatrix<T, M, N>) {
-    let mut jac = SMatrix::<T, M, N>::from_element(T::from(0.0));
-    let mut val = SVector::<T, M>::from_element(T::from(0.0));
-    if N == 0 {
-        let y = f(&seeded(x, None));
-        return (y.map(|v| v.re), jac);
-    }
-    for j in 0..N {
-        let y = f(&seeded(x, Some(j)));
-        for i in 0..M {
-            val[i] = y[i].re;
-            jac[(i, j)] = y[i].eps;
+    let y = f(&seeded(x));
+    let zero = T::from(0.0);
+    let mut jac = SMatrix::<T, M, N>::from_element(zero);
+    for i in 0..M {
+        let g = y[i].eps.clone().unwrap_generic(Const::<N>, U1);
+        for j in 0..N {
+            jac[(i, j)] = g[j];
         }
     }
-    (val, jac)
+    (y.map(|v| v.re), jac)
+}
+
+/// A function of two fixed-size blocks, `f(a, b)`, written once for every
+/// [`Scalar`] (a closure cannot be: the passes of [`jacobian2_nested`] and
+/// [`contracted_jacobian_gradient`] use a different scalar type each).
+pub trait BlockFn<const N1: usize, const N2: usize, const M: usize> {
+    /// Evaluates `f(a, b)`.
+    fn eval<D: Scalar>(&self, a: &SVector<D, N1>, b: &SVector<D, N2>) -> SVector<D, M>;
 }
 
 /// Value and the Jacobians with respect to both blocks of `f(a, b)`, at a
-/// point of any scalar type `T` (`N1 + N2` passes).
+/// point of any scalar type `T` (two passes, one per block).
 #[allow(clippy::type_complexity)]
 pub fn jacobian2_nested<T: Scalar, const N1: usize, const N2: usize, const M: usize>(
-    f: impl Fn(&SVector<Dual<T>, N1>, &SVector<Dual<T>, N2>) -> SVector<Dual<T>, M>,
+    f: &impl BlockFn<N1, N2, M>,
     a: &SVector<T, N1>,
     b: &SVector<T, N2>,
 ) -> (SVector<T, M>, SMatrix<T, M, N1>, SMatrix<T, M, N2>) {
-    let zero = T::from(0.0);
-    let mut ja = SMatrix::<T, M, N1>::from_element(zero);
-    let mut jb = SMatrix::<T, M, N2>::from_element(zero);
-    let y = f(&seeded(a, None), &seeded(b, None));
-    let val = y.map(|v| v.re);
-    for j in 0..N1 {
-        let y = f(&seeded(a, Some(j)), &seeded(b, None));
-        for i in 0..M {
-            ja[(i, j)] = y[i].eps;
-        }
-    }
-    for j in 0..N2 {
-        let y = f(&seeded(a, None), &seeded(b, Some(j)));
-        for i in 0..M {
-            jb[(i, j)] = y[i].eps;
-        }
-    }
+    let (val, ja) = jacobian_nested(|ad| f.eval(ad, &lift(b)), a);
+    let (_, jb) = jacobian_nested(|bd| f.eval(&lift(a), bd), b);
     (val, ja, jb)
 }
 
 /// Value, gradient and Hessian-vector product `(f, grad f, (d^2 f) v)` of a
-/// scalar function at a point of any scalar type `T` (`N` hyper-dual passes).
+/// scalar function at a point of any scalar type `T` (one pass).
 pub fn hessian_vector_nested<T: Scalar, const N: usize>(
-    f: impl Fn(&SVector<HyperDual<T>, N>) -> HyperDual<T>,
+    f: impl Fn(&SVector<HyperDualSVec<T, N, 1>, N>) -> HyperDualSVec<T, N, 1>,
     x: &SVector<T, N>,
     v: &SVector<T, N>,
 ) -> (T, SVector<T, N>, SVector<T, N>) {
-    let zero = T::from(0.0);
-    let mut g = SVector::<T, N>::from_element(zero);
-    let mut hv = SVector::<T, N>::from_element(zero);
-    let mut val = zero;
-    for k in 0..N {
-        let xd = SVector::from_fn(|i, _| {
-            HyperDual::new(x[i], if i == k { T::from(1.0) } else { zero }, v[i], zero)
-        });
-        let y = f(&xd);
-        val = y.re;
-        g[k] = y.eps1;
-        hv[k] = y.eps1eps2;
-    }
-    (val, g, hv)
+    let xd = SVector::from_fn(|i, _| {
+        HyperDualSVec::new(
+            x[i],
+            Derivative::derivative_generic(Const::<N>, U1, i),
+            Derivative::some(SMatrix::<T, 1, 1>::new(v[i])),
+            Derivative::none(),
+        )
+    });
+    let y = f(&xd);
+    let g = y.eps1.unwrap_generic(Const::<N>, U1);
+    let hv = y.eps1eps2.unwrap_generic(Const::<N>, U1);
+    (y.re, g, hv)
 }
 
 /// For `f(a, b)` with Jacobian `J = df/da` (`M x N1`), the gradients with
 /// respect to `a` and `b` of the contraction `sum_ij w_ij J_ij` (a second
 /// derivative of `f`), at a point of any scalar type `T`. Also returns `J`.
-/// Takes `N1 (N1 + N2)` hyper-dual passes.
+/// Takes two hyper-dual passes (second derivatives in `(a, a)`, then in
+/// `(b, a)`).
 #[allow(clippy::type_complexity)]
 pub fn contracted_jacobian_gradient<T: Scalar, const N1: usize, const N2: usize, const M: usize>(
-    f: impl Fn(&SVector<HyperDual<T>, N1>, &SVector<HyperDual<T>, N2>) -> SVector<HyperDual<T>, M>,
+    f: &impl BlockFn<N1, N2, M>,
     a: &SVector<T, N1>,
     b: &SVector<T, N2>,
     w: &SMatrix<T, M, N1>,
 ) -> (SMatrix<T, M, N1>, SVector<T, N1>, SVector<T, N2>) {
     let zero = T::from(0.0);
-    let one = T::from(1.0);
     let mut jac = SMatrix::<T, M, N1>::from_element(zero);
     let mut ga = SVector::<T, N1>::from_element(zero);
     let mut gb = SVector::<T, N2>::from_element(zero);
-    for j in 0..N1 {
-        for k in 0..N1 + N2 {
-            let ad = SVector::from_fn(|i, _| {
-                HyperDual::new(
-                    a[i],
-                    if i == k { one } else { zero },
-                    if i == j { one } else { zero },
-                    zero,
-                )
-            });
-            let bd = SVector::from_fn(|i, _| {
-                HyperDual::new(b[i], if N1 + i == k { one } else { zero }, zero, zero)
-            });
-            let y = f(&ad, &bd);
-            let mut acc = zero;
-            for i in 0..M {
-                acc += w[(i, j)] * y[i].eps1eps2;
-                if k == 0 {
-                    jac[(i, j)] = y[i].eps2;
-                }
+    // Pass 1: eps1 over a, eps2 over a.
+    let ad = SVector::from_fn(|i, _| {
+        HyperDualSVec::<T, N1, N1>::from_re(a[i])
+            .derivative1(i)
+            .derivative2(i)
+    });
+    let y = f.eval(&ad, &b.map(HyperDualSVec::from_re));
+    for i in 0..M {
+        let e2 = y[i].eps2.clone().unwrap_generic(U1, Const::<N1>);
+        let h = y[i]
+            .eps1eps2
+            .clone()
+            .unwrap_generic(Const::<N1>, Const::<N1>);
+        for j in 0..N1 {
+            jac[(i, j)] = e2[j];
+            for k in 0..N1 {
+                ga[k] += w[(i, j)] * h[(k, j)];
             }
-            if k < N1 {
-                ga[k] += acc;
-            } else {
-                gb[k - N1] += acc;
+        }
+    }
+    // Pass 2: eps1 over b, eps2 over a.
+    let ad = SVector::from_fn(|i, _| HyperDualSVec::<T, N2, N1>::from_re(a[i]).derivative2(i));
+    let bd = SVector::from_fn(|i, _| HyperDualSVec::<T, N2, N1>::from_re(b[i]).derivative1(i));
+    let y = f.eval(&ad, &bd);
+    for i in 0..M {
+        let h = y[i]
+            .eps1eps2
+            .clone()
+            .unwrap_generic(Const::<N2>, Const::<N1>);
+        for j in 0..N1 {
+            for k in 0..N2 {
+                gb[k] += w[(i, j)] * h[(k, j)];
             }
         }
     }
@@ -169,6 +163,13 @@ mod tests {
         SVector::from([x[0] + u[0] * c, x[1] * u[1] + u[0] * s, (x[2] * u[1]).exp()])
     }
 
+    struct F;
+    impl BlockFn<3, 2, 3> for F {
+        fn eval<D: Scalar>(&self, a: &SVector<D, 3>, b: &SVector<D, 2>) -> SVector<D, 3> {
+            f(a, b)
+        }
+    }
+
     #[test]
     fn nested_and_chunked_jacobians_agree() {
         let x = Vector3::new(0.2, -1.0, 0.4);
@@ -178,13 +179,13 @@ mod tests {
             &x,
             &u,
         );
-        let (v2, a2, b2) = jacobian2_nested(f, &x, &u);
+        let (v2, a2, b2) = jacobian2_nested(&F, &x, &u);
         assert_eq!(v1, v2);
         assert!((a1 - a2).amax() < 1e-15 && (b1 - b2).amax() < 1e-15);
         assert!((a1[(0, 2)] + 1.5 * 0.4f64.sin()).abs() < 1e-15);
-        let (_, jx) = jacobian_nested(|x| f(x, &u.map(Dual::from_re)), &x);
+        let (_, jx) = jacobian_nested(|x| f(x, &lift(&u)), &x);
         assert!((jx - a1).amax() < 1e-15);
-        let (g0, g) = gradient_nested(|x| f(x, &u.map(Dual::from_re))[2], &x);
+        let (g0, g) = gradient_nested(|x| f(x, &lift(&u))[2], &x);
         assert!((g0 - (0.4f64 * -0.3).exp()).abs() < 1e-15);
         assert!((g[2] - (-0.3) * (0.4f64 * -0.3).exp()).abs() < 1e-15);
     }
@@ -212,12 +213,12 @@ mod tests {
         // Contraction of f's x-Jacobian with w, differentiated: compare with FD.
         let u = Vector2::new(1.5, -0.3);
         let w = SMatrix::<f64, 3, 3>::from_fn(|i, j| (i + 2 * j) as f64 * 0.1 - 0.2);
-        let (jac, ga, gb) = contracted_jacobian_gradient(f, &x, &u, &w);
+        let (jac, ga, gb) = contracted_jacobian_gradient(&F, &x, &u, &w);
         let contr = |x: &SVector<f64, 3>, u: &SVector<f64, 2>| {
-            let (_, jx) = jacobian_nested(|xx| f(xx, &u.map(Dual::from_re)), x);
+            let (_, jx) = jacobian_nested(|xx| f(xx, &lift(&u)), x);
             (jx.component_mul(&w)).sum()
         };
-        let (_, j0) = jacobian_nested(|xx| f(xx, &u.map(Dual::from_re)), &x);
+        let (_, j0) = jacobian_nested(|xx| f(xx, &lift(&u)), &x);
         assert!((jac - j0).amax() < 1e-15);
         let h = 1e-6;
         for k in 0..3 {
@@ -243,7 +244,7 @@ mod tests {
         let u = Vector2::new(1.5, -0.3);
         let (_, a, _) = jacobian2(
             |xd: &SVector<Dual1, 3>, ud: &SVector<Dual1, 2>| {
-                let (_, a) = jacobian_nested(|xx| f(xx, &ud.map(Dual::from_re)), xd);
+                let (_, a) = jacobian_nested(|xx| f(xx, &lift(ud)), xd);
                 SVector::from([a[(0, 2)]])
             },
             &x,

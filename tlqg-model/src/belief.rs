@@ -6,10 +6,9 @@ use crate::error::{ModelError, finite, positive};
 use crate::sensor::Observation;
 use crate::sym::{pack, sym_len, symmetrize, unpack};
 use nalgebra::{SMatrix, SVector};
-use num_dual::Dual;
 use tlqg_ad::{
-    JacobianWorkspace, Scalar, VectorFunction, contracted_jacobian_gradient, gradient_nested,
-    hessian_vector_nested, jacobian, jacobian_nested, num_dual,
+    BlockFn, JacobianWorkspace, Scalar, VectorFunction, contracted_jacobian_gradient,
+    gradient_nested, hessian_vector_nested, jacobian, jacobian_nested, lift,
 };
 
 /// The noise of a belief model: `x_0 ~ N(xbar_0, eps^2 Sigma_x0)`,
@@ -172,7 +171,7 @@ impl<M: Dynamics<NX, NU>, S: Observation<NX>, const NX: usize, const NU: usize>
         u_prev: &SVector<D, NU>,
         p_prev: &SMatrix<D, NX, NX>,
     ) -> SMatrix<D, NX, NX> {
-        let ud: SVector<Dual<D>, NU> = u_prev.map(Dual::from_re);
+        let ud = lift::<D, NX, NU>(u_prev);
         let (_, a) = jacobian_nested(|x| self.dynamics.step(x, &ud), x_prev);
         symmetrize(&(a * p_prev * a.transpose() + self.q.map(D::from)))
     }
@@ -240,7 +239,7 @@ impl<M: Dynamics<NX, NU>, S: Observation<NX>, const NX: usize, const NU: usize>
     ) {
         let e2 = self.noise.eps * self.noise.eps;
         // Forward, keeping what the reverse sweep needs.
-        let ud: SVector<Dual<D>, NU> = u_prev.map(Dual::from_re);
+        let ud = lift::<D, NX, NU>(u_prev);
         let (_, a) = jacobian_nested(|x| self.dynamics.step(x, &ud), x_prev);
         let mut p = symmetrize(&(a * p_prev * a.transpose() + self.q.map(D::from)));
         let nz = self.sensor.nz();
@@ -272,7 +271,7 @@ impl<M: Dynamics<NX, NU>, S: Observation<NX>, const NX: usize, const NU: usize>
         let pbar_prev = a.transpose() * pbar * a;
         let abar = (pbar * a * p_prev) * D::from(2.0);
         let (_, xbar_prev, ubar) =
-            contracted_jacobian_gradient(|x, u| self.dynamics.step(x, u), x_prev, u_prev, &abar);
+            contracted_jacobian_gradient(&Step(&self.dynamics), x_prev, u_prev, &abar);
         (xbar_prev, ubar, symmetrize(&pbar_prev), xbar_next)
     }
 
@@ -408,6 +407,15 @@ fn check_matrix<const N: usize>(
         }
     }
     Ok(())
+}
+
+/// The dynamics as a [`BlockFn`] of `(x, u)`.
+struct Step<'a, M>(&'a M);
+
+impl<M: Dynamics<NX, NU>, const NX: usize, const NU: usize> BlockFn<NX, NU, NX> for Step<'_, M> {
+    fn eval<D: Scalar>(&self, x: &SVector<D, NX>, u: &SVector<D, NU>) -> SVector<D, NX> {
+        self.0.step(x, u)
+    }
 }
 
 /// Where each block sits in the packed stage vector
