@@ -47,7 +47,7 @@ pub fn jacobian_nested<T: Scalar, const N: usize, const M: usize>(
     let zero = T::from(0.0);
     let mut jac = SMatrix::<T, M, N>::from_element(zero);
     for i in 0..M {
-        let g = y[i].eps.clone().unwrap_generic(Const::<N>, U1);
+        let g = y[i].eps.unwrap_generic(Const::<N>, U1);
         for j in 0..N {
             jac[(i, j)] = g[j];
         }
@@ -121,11 +121,8 @@ pub fn contracted_jacobian_gradient<T: Scalar, const N1: usize, const N2: usize,
     });
     let y = f.eval(&ad, &b.map(HyperDualSVec::from_re));
     for i in 0..M {
-        let e2 = y[i].eps2.clone().unwrap_generic(U1, Const::<N1>);
-        let h = y[i]
-            .eps1eps2
-            .clone()
-            .unwrap_generic(Const::<N1>, Const::<N1>);
+        let e2 = y[i].eps2.unwrap_generic(U1, Const::<N1>);
+        let h = y[i].eps1eps2.unwrap_generic(Const::<N1>, Const::<N1>);
         for j in 0..N1 {
             jac[(i, j)] = e2[j];
             for k in 0..N1 {
@@ -138,10 +135,7 @@ pub fn contracted_jacobian_gradient<T: Scalar, const N1: usize, const N2: usize,
     let bd = SVector::from_fn(|i, _| HyperDualSVec::<T, N2, N1>::from_re(b[i]).derivative1(i));
     let y = f.eval(&ad, &bd);
     for i in 0..M {
-        let h = y[i]
-            .eps1eps2
-            .clone()
-            .unwrap_generic(Const::<N2>, Const::<N1>);
+        let h = y[i].eps1eps2.unwrap_generic(Const::<N2>, Const::<N1>);
         for j in 0..N1 {
             for k in 0..N2 {
                 gb[k] += w[(i, j)] * h[(k, j)];
