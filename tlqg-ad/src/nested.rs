@@ -209,7 +209,7 @@ mod tests {
         let w = SMatrix::<f64, 3, 3>::from_fn(|i, j| (i + 2 * j) as f64 * 0.1 - 0.2);
         let (jac, ga, gb) = contracted_jacobian_gradient(&F, &x, &u, &w);
         let contr = |x: &SVector<f64, 3>, u: &SVector<f64, 2>| {
-            let (_, jx) = jacobian_nested(|xx| f(xx, &lift(&u)), x);
+            let (_, jx) = jacobian_nested(|xx| f(xx, &lift(u)), x);
             (jx.component_mul(&w)).sum()
         };
         let (_, j0) = jacobian_nested(|xx| f(xx, &lift(&u)), &x);
