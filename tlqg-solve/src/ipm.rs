@@ -205,6 +205,10 @@ struct Setup {
     k_colptr: Vec<usize>,
     k_rowidx: Vec<usize>,
     kv: Vec<f64>,
+    kv_base: Vec<f64>,
+    /// Dense `G` rows per block (`gd_ptr` into `gdense`).
+    gd_ptr: Vec<usize>,
+    gdense: Vec<f64>,
     p_pos: Vec<usize>,
     e_pos: Vec<usize>,
     diag_pos: Vec<usize>,
@@ -243,7 +247,6 @@ struct Work {
     t2: Vec<f64>,
     rhs: Vec<f64>,
     sol: Vec<f64>,
-    gb: Vec<f64>,
     om: Vec<f64>,
     og: Vec<f64>,
     f1: Vec<f64>,
@@ -495,7 +498,6 @@ impl Setup {
             t2: vec![0.0; ni],
             rhs: vec![0.0; nk],
             sol: vec![0.0; nk],
-            gb: vec![0.0; maxb * maxc],
             om: vec![0.0; maxb * maxb],
             og: vec![0.0; maxb * maxc],
             f1: vec![0.0; n],
@@ -510,6 +512,11 @@ impl Setup {
             ref_tol: 0.0,
         };
         let (ne_nz, ng_nz) = (e_col.len(), g_col.len());
+        let mut gd_ptr = vec![0usize];
+        for (bi, b) in blocks.iter().enumerate() {
+            let nc = bc_ptr[bi + 1] - bc_ptr[bi];
+            gd_ptr.push(gd_ptr[bi] + b.dim * nc);
+        }
         Some(Self {
             p_pattern: pattern(qp.p),
             a_pattern: pattern(qp.a),
@@ -533,6 +540,9 @@ impl Setup {
             bp_ptr,
             bp,
             kv: vec![0.0; k_rowidx.len()],
+            kv_base: vec![0.0; k_rowidx.len()],
+            gdense: vec![0.0; gd_ptr[gd_ptr.len() - 1]],
+            gd_ptr,
             k_colptr,
             k_rowidx,
             p_pos,
@@ -587,28 +597,65 @@ impl Setup {
 
     /// Fills the reduced matrix with `Omega = W^-2` (identity when
     /// `identity`) and factors it.
-    fn factor(&mut self, qp: &ConicQp<'_>, identity: bool, reg: f64) -> Result<(), String> {
+    /// The parts of the reduced matrix that stay fixed during one
+    /// subproblem: `P`, `A_e`, the regularisation (`kv_base`), and each cone
+    /// block's rows of `G` as a dense matrix over its columns (`gdense`).
+    fn prepare(&mut self, qp: &ConicQp<'_>, reg: f64) {
         let (n, ne) = (self.n, self.ne);
         let av = qp.a.val();
-        let kv = &mut self.kv;
-        kv.iter_mut().for_each(|v| *v = 0.0);
+        let kb = &mut self.kv_base;
+        kb.iter_mut().for_each(|v| *v = 0.0);
         for (k, &v) in qp.p.val().iter().enumerate() {
-            kv[self.p_pos[k]] += v;
+            kb[self.p_pos[k]] += v;
         }
         for (k, &src) in self.e_src.iter().enumerate() {
-            kv[self.e_pos[k]] += av[src];
+            kb[self.e_pos[k]] += av[src];
         }
+        for i in 0..n {
+            kb[self.diag_pos[i]] += reg;
+        }
+        for e in 0..ne {
+            kb[self.diag_pos[n + e]] -= reg;
+        }
+        self.gdense.iter_mut().for_each(|v| *v = 0.0);
         for (bi, b) in self.blocks.iter().enumerate() {
-            let (c0, c1) = (self.bc_ptr[bi], self.bc_ptr[bi + 1]);
-            let nc = c1 - c0;
-            let d = b.dim;
-            let gb = &mut self.w.gb[..d * nc];
-            gb.iter_mut().for_each(|v| *v = 0.0);
-            for r in 0..d {
+            let nc = self.bc_ptr[bi + 1] - self.bc_ptr[bi];
+            let gb = &mut self.gdense[self.gd_ptr[bi]..self.gd_ptr[bi + 1]];
+            for r in 0..b.dim {
                 let row = b.start + r;
                 for k in self.g_ptr[row]..self.g_ptr[row + 1] {
                     gb[r * nc + self.g_loc[k]] += av[self.g_src[k]];
                 }
+            }
+        }
+    }
+
+    /// Fills the reduced matrix with `Omega = W^-2` (identity when
+    /// `identity`) over [`Setup::prepare`]'s fixed part, and factors it.
+    fn factor(&mut self, identity: bool, reg: f64) -> Result<(), String> {
+        let kv = &mut self.kv;
+        kv.copy_from_slice(&self.kv_base);
+        for (bi, b) in self.blocks.iter().enumerate() {
+            let nc = self.bc_ptr[bi + 1] - self.bc_ptr[bi];
+            let d = b.dim;
+            let gb = &self.gdense[self.gd_ptr[bi]..self.gd_ptr[bi + 1]];
+            let mut slot = self.bp_ptr[bi];
+            if d == 1 {
+                // One non-negative row: Omega = z / s, a rank-one term.
+                let om = if identity {
+                    1.0
+                } else {
+                    let e = self.w.eta[bi];
+                    1.0 / (e * e)
+                };
+                for ca in 0..nc {
+                    let ga = om * gb[ca];
+                    for &gc in &gb[ca..nc] {
+                        kv[self.bp[slot]] += ga * gc;
+                        slot += 1;
+                    }
+                }
+                continue;
             }
             let om = &mut self.w.om[..d * d];
             if identity {
@@ -630,7 +677,6 @@ impl Setup {
                     og[r * nc + c] = acc;
                 }
             }
-            let mut slot = self.bp_ptr[bi];
             for ca in 0..nc {
                 for cb in ca..nc {
                     let mut acc = 0.0;
@@ -641,12 +687,6 @@ impl Setup {
                     slot += 1;
                 }
             }
-        }
-        for i in 0..n {
-            kv[self.diag_pos[i]] += reg;
-        }
-        for e in 0..ne {
-            kv[self.diag_pos[n + e]] -= reg;
         }
         if kv.iter().any(|v| !v.is_finite()) {
             return Err("non-finite reduced system".into());
@@ -871,6 +911,7 @@ impl Setup {
         let inf = |v: &[f64]| v.iter().fold(0.0f64, |a, x| a.max(x.abs()));
         let (nq, nb) = (inf(q), inf(b));
 
+        self.prepare(qp, reg);
         if warm {
             // x = 0, s = h, (y, z) as left by the previous solution, every
             // block moved inside its cone by at least the margin.
@@ -898,7 +939,7 @@ impl Setup {
         } else {
             // Initial point: the least-squares solve with W = I, then both
             // s = h - G x and z = G x - h moved into their cones.
-            self.factor(qp, true, reg)?;
+            self.factor(true, reg)?;
             {
                 let mut rhs = std::mem::take(&mut self.w.rhs);
                 rhs[..n].iter_mut().for_each(|v| *v = 0.0);
@@ -1003,7 +1044,7 @@ impl Setup {
                     &mut self.w.lam[r],
                 );
             }
-            self.factor(qp, false, reg)?;
+            self.factor(false, reg)?;
             // Predictor.
             for blk in &self.blocks {
                 let r = blk.start..blk.start + blk.dim;
@@ -1016,7 +1057,10 @@ impl Setup {
                     self.w.ds_rhs[i] = -self.w.ds_rhs[i];
                 }
             }
-            self.newton(qp, set.refinement);
+            // (Not refined: the predictor only sets the centring and the
+            // second-order correction; refining it changes no iterate count
+            // on paper-car.)
+            self.newton(qp, 0);
             std::mem::swap(&mut self.w.dx, &mut self.w.dxa);
             std::mem::swap(&mut self.w.dy, &mut self.w.dya);
             std::mem::swap(&mut self.w.dz, &mut self.w.dza);
