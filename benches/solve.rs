@@ -7,7 +7,9 @@ use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use std::hint::black_box;
 use std::time::Duration;
 use tlqg::paper_car;
-use tlqg::solve::{ClarabelBackend, InitialGuess, IpmBackend, Settings, solve, solve_with};
+use tlqg::solve::{
+    ClarabelBackend, ConicBackend, InitialGuess, IpmBackend, Settings, solve, solve_with,
+};
 
 fn paper_car_k40(c: &mut Criterion) {
     let problem = paper_car::problem(1.0, 40).unwrap();
@@ -35,32 +37,18 @@ fn backends_k40(c: &mut Criterion) {
     let problem = paper_car::problem(1.0, 40).unwrap();
     let settings = Settings::default();
     let mut g = c.benchmark_group("backend_k40");
-    g.bench_function("ipm", |b| {
-        let mut qp = IpmBackend::default();
-        b.iter(|| {
-            solve_with(
-                black_box(&problem),
-                &settings,
-                InitialGuess::Default,
-                &mut (),
-                &mut qp,
-            )
-            .unwrap()
-        })
-    });
-    g.bench_function("clarabel", |b| {
-        let mut qp = ClarabelBackend::default();
-        b.iter(|| {
-            solve_with(
-                black_box(&problem),
-                &settings,
-                InitialGuess::Default,
-                &mut (),
-                &mut qp,
-            )
-            .unwrap()
-        })
-    });
+    let backends: [(&str, Box<dyn ConicBackend>); 2] = [
+        ("ipm", Box::new(IpmBackend::default())),
+        ("clarabel", Box::new(ClarabelBackend::default())),
+    ];
+    for (name, mut qp) in backends {
+        g.bench_function(name, |b| {
+            b.iter(|| {
+                let guess = InitialGuess::Default;
+                solve_with(black_box(&problem), &settings, guess, &mut (), qp.as_mut()).unwrap()
+            })
+        });
+    }
     g.finish();
 }
 

@@ -171,6 +171,46 @@ struct Block {
     dim: usize,
 }
 
+/// Some rows of `A`, row-wise: the entries' columns, their index into
+/// `A`'s values, and those values (gathered per subproblem).
+struct Rows {
+    ptr: Vec<usize>,
+    col: Vec<usize>,
+    src: Vec<usize>,
+    val: Vec<f64>,
+}
+
+impl Rows {
+    /// Copies the values of the rows' entries out of `A`'s values.
+    fn gather(&mut self, av: &[f64]) {
+        for (v, &k) in self.val.iter_mut().zip(&self.src) {
+            *v = av[k];
+        }
+    }
+
+    /// `out = R v`.
+    fn mul(&self, v: &[f64], out: &mut [f64]) {
+        for (i, o) in out.iter_mut().enumerate() {
+            let r = self.ptr[i]..self.ptr[i + 1];
+            *o = self.val[r.clone()]
+                .iter()
+                .zip(&self.col[r])
+                .map(|(a, &j)| a * v[j])
+                .sum();
+        }
+    }
+
+    /// `out += R^T v`.
+    fn t_mul_add(&self, v: &[f64], out: &mut [f64]) {
+        for (i, &vi) in v.iter().enumerate() {
+            let r = self.ptr[i]..self.ptr[i + 1];
+            for (a, &j) in self.val[r.clone()].iter().zip(&self.col[r]) {
+                out[j] += a * vi;
+            }
+        }
+    }
+}
+
 /// Everything that depends only on the sparsity pattern and the cones.
 struct Setup {
     p_pattern: (Vec<usize>, Vec<usize>),
@@ -182,17 +222,9 @@ struct Setup {
     /// Original row of each equality and each inequality row.
     eq_row: Vec<usize>,
     in_row: Vec<usize>,
-    /// Row-wise equality and inequality entries: columns and their index
-    /// into `A`'s values.
-    e_ptr: Vec<usize>,
-    e_col: Vec<usize>,
-    e_src: Vec<usize>,
-    g_ptr: Vec<usize>,
-    g_col: Vec<usize>,
-    g_src: Vec<usize>,
-    /// The values of those entries, gathered per subproblem.
-    e_val: Vec<f64>,
-    g_val: Vec<f64>,
+    /// The equality rows `A_e` and the cone rows `G`, row-wise.
+    eq: Rows,
+    ineq: Rows,
     blocks: Vec<Block>,
     /// Per block: its distinct columns (`bc_ptr`), the local column of each
     /// of its `G` entries (`g_loc`, parallel to `g_col`), and the reduced
@@ -526,14 +558,18 @@ impl Setup {
             ni,
             eq_row,
             in_row,
-            e_ptr,
-            e_col,
-            e_src,
-            g_ptr,
-            g_col,
-            e_val: vec![0.0; ne_nz],
-            g_val: vec![0.0; ng_nz],
-            g_src,
+            eq: Rows {
+                ptr: e_ptr,
+                col: e_col,
+                src: e_src,
+                val: vec![0.0; ne_nz],
+            },
+            ineq: Rows {
+                ptr: g_ptr,
+                col: g_col,
+                src: g_src,
+                val: vec![0.0; ng_nz],
+            },
             blocks,
             bc_ptr,
             g_loc,
@@ -555,48 +591,6 @@ impl Setup {
         })
     }
 
-    /// `out = G v` (`out` over the inequality rows).
-    fn g_mul(&self, v: &[f64], out: &mut [f64]) {
-        for (i, o) in out.iter_mut().enumerate() {
-            let mut acc = 0.0;
-            for k in self.g_ptr[i]..self.g_ptr[i + 1] {
-                acc += self.g_val[k] * v[self.g_col[k]];
-            }
-            *o = acc;
-        }
-    }
-
-    /// `out += G^T v`.
-    fn gt_mul_add(&self, v: &[f64], out: &mut [f64]) {
-        for (i, &vi) in v.iter().enumerate() {
-            for k in self.g_ptr[i]..self.g_ptr[i + 1] {
-                out[self.g_col[k]] += self.g_val[k] * vi;
-            }
-        }
-    }
-
-    /// `out = A_e v`.
-    fn e_mul(&self, v: &[f64], out: &mut [f64]) {
-        for (i, o) in out.iter_mut().enumerate() {
-            let mut acc = 0.0;
-            for k in self.e_ptr[i]..self.e_ptr[i + 1] {
-                acc += self.e_val[k] * v[self.e_col[k]];
-            }
-            *o = acc;
-        }
-    }
-
-    /// `out += A_e^T v`.
-    fn et_mul_add(&self, v: &[f64], out: &mut [f64]) {
-        for (i, &vi) in v.iter().enumerate() {
-            for k in self.e_ptr[i]..self.e_ptr[i + 1] {
-                out[self.e_col[k]] += self.e_val[k] * vi;
-            }
-        }
-    }
-
-    /// Fills the reduced matrix with `Omega = W^-2` (identity when
-    /// `identity`) and factors it.
     /// The parts of the reduced matrix that stay fixed during one
     /// subproblem: `P`, `A_e`, the regularisation (`kv_base`), and each cone
     /// block's rows of `G` as a dense matrix over its columns (`gdense`).
@@ -608,7 +602,7 @@ impl Setup {
         for (k, &v) in qp.p.val().iter().enumerate() {
             kb[self.p_pos[k]] += v;
         }
-        for (k, &src) in self.e_src.iter().enumerate() {
+        for (k, &src) in self.eq.src.iter().enumerate() {
             kb[self.e_pos[k]] += av[src];
         }
         for i in 0..n {
@@ -623,8 +617,8 @@ impl Setup {
             let gb = &mut self.gdense[self.gd_ptr[bi]..self.gd_ptr[bi + 1]];
             for r in 0..b.dim {
                 let row = b.start + r;
-                for k in self.g_ptr[row]..self.g_ptr[row + 1] {
-                    gb[r * nc + self.g_loc[k]] += av[self.g_src[k]];
+                for k in self.ineq.ptr[row]..self.ineq.ptr[row + 1] {
+                    gb[r * nc + self.g_loc[k]] += av[self.ineq.src[k]];
                 }
             }
         }
@@ -731,37 +725,28 @@ impl Setup {
         z: &mut [f64],
     ) {
         let n = self.n;
-        for (bi, b) in self.blocks.iter().enumerate() {
-            let r = b.start..b.start + b.dim;
-            omega_mul(
-                &self.w.wbar[r.clone()],
-                self.w.eta[bi],
-                &r3[r.clone()],
-                &mut z[r],
-            );
-        }
+        per_block(&self.blocks, &self.w.wbar, &self.w.eta, omega_mul, r3, z);
         let mut rhs = std::mem::take(&mut self.w.rhs);
         rhs[..n].copy_from_slice(r1);
-        self.gt_mul_add(z, &mut rhs[..n]);
+        self.ineq.t_mul_add(z, &mut rhs[..n]);
         rhs[n..].copy_from_slice(r2);
         self.w.rhs = rhs;
         self.reduced_solve();
         x.copy_from_slice(&self.w.sol[..n]);
         y.copy_from_slice(&self.w.sol[n..]);
-        self.g_mul(x, z);
+        self.ineq.mul(x, z);
         for i in 0..self.ni {
             z[i] -= r3[i];
         }
         let mut t = std::mem::take(&mut self.w.om_t);
-        for (bi, b) in self.blocks.iter().enumerate() {
-            let r = b.start..b.start + b.dim;
-            omega_mul(
-                &self.w.wbar[r.clone()],
-                self.w.eta[bi],
-                &z[r.clone()],
-                &mut t[r],
-            );
-        }
+        per_block(
+            &self.blocks,
+            &self.w.wbar,
+            &self.w.eta,
+            omega_mul,
+            z,
+            &mut t,
+        );
         z.copy_from_slice(&t);
         self.w.om_t = t;
     }
@@ -818,25 +803,24 @@ impl Setup {
         for _ in 0..refinement {
             // Residuals of the full system.
             sym_upper_mul(qp.p, &dx, &mut f1);
-            self.et_mul_add(&dy, &mut f1);
-            self.gt_mul_add(&dz, &mut f1);
+            self.eq.t_mul_add(&dy, &mut f1);
+            self.ineq.t_mul_add(&dz, &mut f1);
             for i in 0..n {
                 f1[i] = -self.w.rx[i] - f1[i];
             }
-            self.e_mul(&dx, &mut f2);
+            self.eq.mul(&dx, &mut f2);
             for e in 0..ne {
                 f2[e] = -self.w.ry[e] - f2[e];
             }
-            self.g_mul(&dx, &mut f3);
-            for (bi, b) in self.blocks.iter().enumerate() {
-                let r = b.start..b.start + b.dim;
-                w2_mul(
-                    &self.w.wbar[r.clone()],
-                    self.w.eta[bi],
-                    &dz[r.clone()],
-                    &mut gdx[r],
-                );
-            }
+            self.ineq.mul(&dx, &mut f3);
+            per_block(
+                &self.blocks,
+                &self.w.wbar,
+                &self.w.eta,
+                w2_mul,
+                &dz,
+                &mut gdx,
+            );
             for i in 0..self.ni {
                 f3[i] = -t2[i] - (f3[i] - gdx[i]);
             }
@@ -864,7 +848,7 @@ impl Setup {
         self.w.f3 = f3;
         // ds from the linearised primal rows (exact there, whatever the
         // conditioning of W): G dx + ds = -r_z.
-        self.g_mul(&self.w.dx, &mut gdx);
+        self.ineq.mul(&self.w.dx, &mut gdx);
         for i in 0..self.ni {
             gdx[i] = -self.w.rz[i] - gdx[i];
         }
@@ -900,12 +884,8 @@ impl Setup {
         let av = qp.a.val();
         let reg = set.regularization;
         let nu = self.blocks.len().max(1) as f64;
-        for (v, &k) in self.e_val.iter_mut().zip(&self.e_src) {
-            *v = av[k];
-        }
-        for (v, &k) in self.g_val.iter_mut().zip(&self.g_src) {
-            *v = av[k];
-        }
+        self.eq.gather(av);
+        self.ineq.gather(av);
         let h: Vec<f64> = self.in_row.iter().map(|&r| b[r]).collect();
         let be: Vec<f64> = self.eq_row.iter().map(|&r| b[r]).collect();
         let inf = |v: &[f64]| v.iter().fold(0.0f64, |a, x| a.max(x.abs()));
@@ -943,7 +923,7 @@ impl Setup {
             {
                 let mut rhs = std::mem::take(&mut self.w.rhs);
                 rhs[..n].iter_mut().for_each(|v| *v = 0.0);
-                self.gt_mul_add(&h, &mut rhs[..n]);
+                self.ineq.t_mul_add(&h, &mut rhs[..n]);
                 for i in 0..n {
                     rhs[i] -= q[i];
                 }
@@ -954,7 +934,7 @@ impl Setup {
             self.w.x.copy_from_slice(&self.w.sol[..n]);
             self.w.y.copy_from_slice(&self.w.sol[n..]);
             let mut gx = std::mem::take(&mut self.w.t1);
-            self.g_mul(&self.w.x, &mut gx);
+            self.ineq.mul(&self.w.x, &mut gx);
             for i in 0..ni {
                 self.w.s[i] = h[i] - gx[i];
                 self.w.z[i] = gx[i] - h[i];
@@ -985,13 +965,13 @@ impl Setup {
             for i in 0..n {
                 rx[i] += q[i];
             }
-            self.et_mul_add(&self.w.y, &mut rx);
-            self.gt_mul_add(&self.w.z, &mut rx);
-            self.e_mul(&self.w.x, &mut ry);
+            self.eq.t_mul_add(&self.w.y, &mut rx);
+            self.ineq.t_mul_add(&self.w.z, &mut rx);
+            self.eq.mul(&self.w.x, &mut ry);
             for e in 0..ne {
                 ry[e] -= be[e];
             }
-            self.g_mul(&self.w.x, &mut rz);
+            self.ineq.mul(&self.w.x, &mut rz);
             for i in 0..ni {
                 rz[i] += self.w.s[i] - h[i];
             }
@@ -1146,6 +1126,17 @@ impl Setup {
 
 fn inf_norm(v: &[f64]) -> f64 {
     v.iter().fold(0.0f64, |a, x| a.max(x.abs()))
+}
+
+/// A scaling of one cone block: `(w_bar, eta, v, out)`.
+type BlockOp = fn(&[f64], f64, &[f64], &mut [f64]);
+
+/// `out = op v`, block by block, each block with its own scaling.
+fn per_block(blocks: &[Block], wbar: &[f64], eta: &[f64], op: BlockOp, v: &[f64], out: &mut [f64]) {
+    for (b, &e) in blocks.iter().zip(eta) {
+        let r = b.start..b.start + b.dim;
+        op(&wbar[r.clone()], e, &v[r.clone()], &mut out[r]);
+    }
 }
 
 /// `out = W^2 v = eta^2 (2 w w^T - J) v`.
