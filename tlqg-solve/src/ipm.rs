@@ -19,6 +19,7 @@
 //! transcription. A subproblem it cannot solve (iteration limit, a failed
 //! factorisation, an infeasible or unbounded subproblem) goes to Clarabel.
 
+use crate::error::{SolveError, invalid};
 use crate::ldl::Ldl;
 use crate::qp::{ClarabelBackend, Cone, ConicBackend, ConicQp, QpSolution, QpStatus};
 
@@ -75,6 +76,35 @@ impl Default for IpmSettings {
     }
 }
 
+impl IpmSettings {
+    /// Checks every field: tolerances, regularisation and margins positive
+    /// and finite, the refinement ratio in `(0, 1]`, at least one iteration.
+    pub fn validate(&self) -> Result<(), SolveError> {
+        let pos = |what: &str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(invalid(what, v, "positive and finite"))
+            }
+        };
+        if self.max_iter == 0 {
+            return Err(invalid("ipm.max_iter", 0, "at least 1"));
+        }
+        pos("ipm.tol_feas", self.tol_feas)?;
+        pos("ipm.tol_gap", self.tol_gap)?;
+        pos("ipm.regularization", self.regularization)?;
+        pos("ipm.warm_margin", self.warm_margin)?;
+        if !(self.refinement_ratio > 0.0 && self.refinement_ratio <= 1.0) {
+            return Err(invalid(
+                "ipm.refinement_ratio",
+                self.refinement_ratio,
+                "in (0, 1]",
+            ));
+        }
+        Ok(())
+    }
+}
+
 /// The interior-point backend (see the module documentation), with
 /// Clarabel as its fallback.
 #[derive(Default)]
@@ -122,8 +152,29 @@ impl Clone for IpmBackend {
     }
 }
 
+impl IpmBackend {
+    /// A backend with `settings`, checked.
+    pub fn with_settings(settings: IpmSettings) -> Result<Self, SolveError> {
+        settings.validate()?;
+        Ok(Self {
+            settings,
+            ..Self::default()
+        })
+    }
+}
+
 impl ConicBackend for IpmBackend {
+    /// Solves `qp`; with settings that do not [validate](IpmSettings::validate)
+    /// (the fields are public) it solves nothing and says why.
     fn solve(&mut self, qp: &ConicQp<'_>) -> QpSolution {
+        if let Err(e) = self.settings.validate() {
+            return QpSolution {
+                x: vec![0.0; qp.q.len()],
+                z: vec![0.0; qp.b.len()],
+                status: QpStatus::Failed(format!("invalid interior-point settings: {e}")),
+                iterations: 0,
+            };
+        }
         let reuse = self.setup.as_ref().is_some_and(|s| s.matches(qp));
         if !reuse {
             self.setup = Setup::new(qp);
@@ -1610,6 +1661,71 @@ mod tests {
             warm.iterations,
             cold.iterations
         );
+    }
+
+    /// Bad settings are an error that names the field, at construction and
+    /// (the fields being public) at every solve.
+    #[test]
+    fn bad_settings_are_rejected() {
+        for (set, field) in [
+            (
+                IpmSettings {
+                    max_iter: 0,
+                    ..IpmSettings::default()
+                },
+                "ipm.max_iter",
+            ),
+            (
+                IpmSettings {
+                    tol_feas: -1.0,
+                    ..IpmSettings::default()
+                },
+                "ipm.tol_feas",
+            ),
+            (
+                IpmSettings {
+                    tol_gap: f64::NAN,
+                    ..IpmSettings::default()
+                },
+                "ipm.tol_gap",
+            ),
+            (
+                IpmSettings {
+                    regularization: 0.0,
+                    ..IpmSettings::default()
+                },
+                "ipm.regularization",
+            ),
+            (
+                IpmSettings {
+                    warm_margin: f64::INFINITY,
+                    ..IpmSettings::default()
+                },
+                "ipm.warm_margin",
+            ),
+            (
+                IpmSettings {
+                    refinement_ratio: 2.0,
+                    ..IpmSettings::default()
+                },
+                "ipm.refinement_ratio",
+            ),
+        ] {
+            let err = IpmBackend::with_settings(set.clone())
+                .unwrap_err()
+                .to_string();
+            assert!(err.contains(field), "{err}");
+            let mut b = IpmBackend {
+                settings: set,
+                ..IpmBackend::default()
+            };
+            let r = random_qp(3, 1.0);
+            match b.solve(&r.qp()).status {
+                QpStatus::Failed(why) => assert!(why.contains(field), "{why}"),
+                other => panic!("{field}: {other:?}"),
+            }
+        }
+        assert!(IpmBackend::with_settings(IpmSettings::default()).is_ok());
     }
 
     /// An infeasible subproblem is not solved here: with the fallback,
