@@ -86,3 +86,12 @@ pub(crate) fn invalid(
         requirement: requirement.into(),
     }
 }
+
+/// `Ok` if `v` is positive and finite, else the error naming `what`.
+pub(crate) fn positive(what: &str, v: f64) -> Result<(), SolveError> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(invalid(what, v, "positive and finite"))
+    }
+}

@@ -19,7 +19,7 @@
 //! transcription. A subproblem it cannot solve (iteration limit, a failed
 //! factorisation, an infeasible or unbounded subproblem) goes to Clarabel.
 
-use crate::error::{SolveError, invalid};
+use crate::error::{SolveError, invalid, positive};
 use crate::ldl::Ldl;
 use crate::qp::{ClarabelBackend, Cone, ConicBackend, ConicQp, QpSolution, QpStatus};
 
@@ -80,20 +80,13 @@ impl IpmSettings {
     /// Checks every field: tolerances, regularisation and margins positive
     /// and finite, the refinement ratio in `(0, 1]`, at least one iteration.
     pub fn validate(&self) -> Result<(), SolveError> {
-        let pos = |what: &str, v: f64| {
-            if v.is_finite() && v > 0.0 {
-                Ok(())
-            } else {
-                Err(invalid(what, v, "positive and finite"))
-            }
-        };
         if self.max_iter == 0 {
             return Err(invalid("ipm.max_iter", 0, "at least 1"));
         }
-        pos("ipm.tol_feas", self.tol_feas)?;
-        pos("ipm.tol_gap", self.tol_gap)?;
-        pos("ipm.regularization", self.regularization)?;
-        pos("ipm.warm_margin", self.warm_margin)?;
+        positive("ipm.tol_feas", self.tol_feas)?;
+        positive("ipm.tol_gap", self.tol_gap)?;
+        positive("ipm.regularization", self.regularization)?;
+        positive("ipm.warm_margin", self.warm_margin)?;
         if !(self.refinement_ratio > 0.0 && self.refinement_ratio <= 1.0) {
             return Err(invalid(
                 "ipm.refinement_ratio",
@@ -168,12 +161,7 @@ impl ConicBackend for IpmBackend {
     /// (the fields are public) it solves nothing and says why.
     fn solve(&mut self, qp: &ConicQp<'_>) -> QpSolution {
         if let Err(e) = self.settings.validate() {
-            return QpSolution {
-                x: vec![0.0; qp.q.len()],
-                z: vec![0.0; qp.b.len()],
-                status: QpStatus::Failed(format!("invalid interior-point settings: {e}")),
-                iterations: 0,
-            };
+            return QpSolution::failed(qp, format!("invalid interior-point settings: {e}"));
         }
         let reuse = self.setup.as_ref().is_some_and(|s| s.matches(qp));
         if !reuse {
@@ -198,12 +186,7 @@ impl ConicBackend for IpmBackend {
                 self.iterations += u64::from(sol.iterations);
                 sol
             }
-            Err(why) if !self.settings.fallback => QpSolution {
-                x: vec![0.0; qp.q.len()],
-                z: vec![0.0; qp.b.len()],
-                status: QpStatus::Failed(why),
-                iterations: 0,
-            },
+            Err(why) if !self.settings.fallback => QpSolution::failed(qp, why),
             Err(why) => {
                 self.last_fallback = Some(why);
                 self.counts.1 += 1;
@@ -307,6 +290,9 @@ struct Setup {
 /// Iteration vectors, allocated once per pattern.
 #[derive(Default)]
 struct Work {
+    /// The subproblem's cone and equality right-hand sides.
+    h: Vec<f64>,
+    be: Vec<f64>,
     x: Vec<f64>,
     y: Vec<f64>,
     z: Vec<f64>,
@@ -558,6 +544,8 @@ impl Setup {
             .max()
             .unwrap_or(0);
         let w = Work {
+            h: vec![0.0; ni],
+            be: vec![0.0; ne],
             x: vec![0.0; n],
             y: vec![0.0; ne],
             z: vec![0.0; ni],
@@ -642,19 +630,27 @@ impl Setup {
         })
     }
 
-    /// The parts of the reduced matrix that stay fixed during one
-    /// subproblem: `P`, `A_e`, the regularisation (`kv_base`), and each cone
+    /// What stays fixed during one subproblem: the values of `A_e` and `G`,
+    /// the right-hand sides `h` and `be`, and the fixed part of the reduced
+    /// matrix: `P`, `A_e`, the regularisation (`kv_base`), and each cone
     /// block's rows of `G` as a dense matrix over its columns (`gdense`).
     fn prepare(&mut self, qp: &ConicQp<'_>, reg: f64) {
         let (n, ne) = (self.n, self.ne);
-        let av = qp.a.val();
+        self.eq.gather(qp.a.val());
+        self.ineq.gather(qp.a.val());
+        for (v, &r) in self.w.h.iter_mut().zip(&self.in_row) {
+            *v = qp.b[r];
+        }
+        for (v, &r) in self.w.be.iter_mut().zip(&self.eq_row) {
+            *v = qp.b[r];
+        }
         let kb = &mut self.kv_base;
         kb.iter_mut().for_each(|v| *v = 0.0);
         for (k, &v) in qp.p.val().iter().enumerate() {
             kb[self.p_pos[k]] += v;
         }
-        for (k, &src) in self.eq.src.iter().enumerate() {
-            kb[self.e_pos[k]] += av[src];
+        for (k, &v) in self.eq.val.iter().enumerate() {
+            kb[self.e_pos[k]] += v;
         }
         for i in 0..n {
             kb[self.diag_pos[i]] += reg;
@@ -669,7 +665,7 @@ impl Setup {
             for r in 0..b.dim {
                 let row = b.start + r;
                 for k in self.ineq.ptr[row]..self.ineq.ptr[row + 1] {
-                    gb[r * nc + self.g_loc[k]] += av[self.ineq.src[k]];
+                    gb[r * nc + self.g_loc[k]] += self.ineq.val[k];
                 }
             }
         }
@@ -919,35 +915,39 @@ impl Setup {
         warm: bool,
     ) -> Result<QpSolution, String> {
         self.w.solved = false;
-        let out = self.interior_point(qp, set, warm);
+        self.prepare(qp, set.regularization);
+        let (h, be) = (
+            std::mem::take(&mut self.w.h),
+            std::mem::take(&mut self.w.be),
+        );
+        let out = self.iterate(qp, set, warm, &h, &be);
+        self.w.h = h;
+        self.w.be = be;
         self.w.solved = out.is_ok();
         out
     }
 
-    fn interior_point(
+    /// The interior-point iterations on the prepared subproblem, with its
+    /// cone and equality right-hand sides `h` and `be`.
+    fn iterate(
         &mut self,
         qp: &ConicQp<'_>,
         set: &IpmSettings,
         warm: bool,
+        h: &[f64],
+        be: &[f64],
     ) -> Result<QpSolution, String> {
         let (n, ne, ni) = (self.n, self.ne, self.ni);
-        let (q, b) = (qp.q, qp.b);
-        let av = qp.a.val();
+        let q = qp.q;
         let reg = set.regularization;
         let nu = self.blocks.len().max(1) as f64;
-        self.eq.gather(av);
-        self.ineq.gather(av);
-        let h: Vec<f64> = self.in_row.iter().map(|&r| b[r]).collect();
-        let be: Vec<f64> = self.eq_row.iter().map(|&r| b[r]).collect();
-        let inf = |v: &[f64]| v.iter().fold(0.0f64, |a, x| a.max(x.abs()));
-        let (nq, nb) = (inf(q), inf(b));
+        let (nq, nb) = (inf_norm(q), inf_norm(qp.b));
 
-        self.prepare(qp, reg);
         if warm {
             // x = 0, s = h, (y, z) as left by the previous solution, every
             // block moved inside its cone by at least the margin.
             self.w.x.iter_mut().for_each(|v| *v = 0.0);
-            self.w.s.copy_from_slice(&h);
+            self.w.s.copy_from_slice(h);
             let delta = set.warm_margin;
             for blk in &self.blocks {
                 for v in [&mut self.w.s, &mut self.w.z] {
@@ -974,11 +974,11 @@ impl Setup {
             {
                 let mut rhs = std::mem::take(&mut self.w.rhs);
                 rhs[..n].iter_mut().for_each(|v| *v = 0.0);
-                self.ineq.t_mul_add(&h, &mut rhs[..n]);
+                self.ineq.t_mul_add(h, &mut rhs[..n]);
                 for i in 0..n {
                     rhs[i] -= q[i];
                 }
-                rhs[n..].copy_from_slice(&be);
+                rhs[n..].copy_from_slice(be);
                 self.w.rhs = rhs;
             }
             self.reduced_solve();
@@ -1028,7 +1028,7 @@ impl Setup {
             }
             let gap: f64 = self.w.s.iter().zip(&self.w.z).map(|(a, b)| a * b).sum();
             let mu = gap / nu;
-            let (dres, pres) = (inf(&rx), inf(&ry).max(inf(&rz)));
+            let (dres, pres) = (inf_norm(&rx), inf_norm(&ry).max(inf_norm(&rz)));
             self.w.rx = rx;
             self.w.ry = ry;
             self.w.rz = rz;

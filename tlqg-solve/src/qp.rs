@@ -77,6 +77,18 @@ pub struct QpSolution {
     pub iterations: u32,
 }
 
+impl QpSolution {
+    /// No solution of `qp` (zeros of its sizes), and why.
+    pub fn failed(qp: &ConicQp<'_>, why: String) -> Self {
+        Self {
+            x: vec![0.0; qp.q.len()],
+            z: vec![0.0; qp.b.len()],
+            status: QpStatus::Failed(why),
+            iterations: 0,
+        }
+    }
+}
+
 /// A solver of conic QP subproblems.
 pub trait ConicBackend {
     /// Solves `qp`.
@@ -145,12 +157,7 @@ impl ConicBackend for ClarabelBackend {
         ) {
             Ok(s) => s,
             Err(e) => {
-                return QpSolution {
-                    x: vec![0.0; qp.q.len()],
-                    z: vec![0.0; qp.b.len()],
-                    status: QpStatus::Failed(e.to_string()),
-                    iterations: 0,
-                };
+                return QpSolution::failed(qp, e.to_string());
             }
         };
         solver.solve();

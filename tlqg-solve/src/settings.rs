@@ -1,6 +1,6 @@
 //! Solver settings: a struct with documented defaults, validated once.
 
-use crate::error::{SolveError, invalid};
+use crate::error::{SolveError, invalid, positive};
 use std::time::Duration;
 
 /// How the Lagrangian Hessian of the SQP subproblems is formed.
@@ -76,25 +76,18 @@ impl Default for Settings {
 impl Settings {
     /// Checks every field.
     pub fn validate(&self) -> Result<(), SolveError> {
-        let pos = |what: &str, v: f64| {
-            if v.is_finite() && v > 0.0 {
-                Ok(())
-            } else {
-                Err(invalid(what, v, "positive and finite"))
-            }
-        };
         if self.max_iter == 0 {
             return Err(invalid("settings.max_iter", 0, "at least 1"));
         }
         if self.max_time.is_zero() {
             return Err(invalid("settings.max_time", "0 s", "positive"));
         }
-        pos("settings.tol_primal", self.tol_primal)?;
-        pos("settings.tol_dual", self.tol_dual)?;
-        pos("settings.tol_compl", self.tol_compl)?;
-        pos("settings.penalty_init", self.penalty_init)?;
-        pos("settings.min_step", self.min_step)?;
-        pos("settings.trust_region_init", self.trust_region_init)?;
+        positive("settings.tol_primal", self.tol_primal)?;
+        positive("settings.tol_dual", self.tol_dual)?;
+        positive("settings.tol_compl", self.tol_compl)?;
+        positive("settings.penalty_init", self.penalty_init)?;
+        positive("settings.min_step", self.min_step)?;
+        positive("settings.trust_region_init", self.trust_region_init)?;
         if !(self.armijo > 0.0 && self.armijo < 0.5) {
             return Err(invalid("settings.armijo", self.armijo, "in (0, 0.5)"));
         }
