@@ -606,9 +606,16 @@ where
         }
     }
 
-    /// First derivatives of every stage, then the covariance multipliers
-    /// by the adjoint recursion. Returns a status if anything is not finite.
+    /// First derivatives of every stage (timed into the evaluation time).
+    /// Returns a status if anything is not finite.
     pub(crate) fn eval_first(&mut self) -> Result<(), Status> {
+        let te = Instant::now();
+        let out = self.first_derivatives();
+        self.timings.evaluation += te.elapsed().as_secs_f64();
+        out
+    }
+
+    fn first_derivatives(&mut self) -> Result<(), Status> {
         self.fill_inputs();
         let prob = self.prob;
         for t in 1..=self.lay.k {
@@ -1423,11 +1430,9 @@ where
         let mut polished_once = false;
         // The latest line search that met a non-finite model output: (iteration, step, what).
         let mut last_nonfinite: Option<(usize, usize, String)> = None;
-        let t0 = Instant::now();
         if let Err(s) = self.eval_first() {
             return self.finish(s, 0, observer);
         }
-        self.timings.evaluation += t0.elapsed().as_secs_f64();
         loop {
             let te = Instant::now();
             self.fill_vectors();
@@ -1686,9 +1691,7 @@ where
                 status = Status::Stalled {
                     dual_inf: settled_dual,
                 };
-                let te = Instant::now();
                 let _ = self.eval_first();
-                self.timings.evaluation += te.elapsed().as_secs_f64();
                 break;
             }
             // Infeasibility: the violation no longer falls while the subproblem needs slacks.
@@ -1712,9 +1715,7 @@ where
                                 self.prob, &self.lay, &self.it,
                             )),
                         };
-                        let te = Instant::now();
                         let _ = self.eval_first();
-                        self.timings.evaluation += te.elapsed().as_secs_f64();
                         break;
                     }
                     self.penalty = (self.penalty * 10.0).min(1e10);
@@ -1724,12 +1725,10 @@ where
                 stall = 0;
             }
             last_primal = self.meas.primal_inf;
-            let te = Instant::now();
             if let Err(s) = self.eval_first() {
                 status = s;
                 break;
             }
-            self.timings.evaluation += te.elapsed().as_secs_f64();
         }
         if let Some(saved) = polish.take() {
             // Whatever stopped the polishing step, the saved point is certified.
@@ -1753,10 +1752,8 @@ where
     fn restore(&mut self, saved: Certified<NX, NU>) -> usize {
         self.it = saved.it;
         self.meas = saved.meas;
-        let te = Instant::now();
         // The iterate was evaluated before: this cannot fail.
         let _ = self.eval_first();
-        self.timings.evaluation += te.elapsed().as_secs_f64();
         self.y = saved.y;
         saved.iters
     }
