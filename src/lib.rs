@@ -34,11 +34,9 @@ pub fn separation_table(rows: &[tlqg_solve::SeparationRow], delta: f64) -> Strin
     t.push_str("|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
     for r in rows {
         let s = &r.stats;
-        // No run left the tube: P < 1/N, so eps^2 ln P < -eps^2 ln N.
-        let scaled = if r.scaled_log_exit.is_finite() {
-            format!("{:.4}", r.scaled_log_exit)
-        } else {
-            format!("< {:.4} (no exits)", -r.eps * r.eps * (s.runs as f64).ln())
+        let scaled = match r.scaled_log_exit_bound() {
+            Some(bound) => format!("< {bound:.4} (no exits)"),
+            None => format!("{:.4}", r.scaled_log_exit),
         };
         t.push_str(&format!(
             "| {} | {:.5} | {:.5} | {:.5} | {:.3} | {:.3} | {:.3} | {:.4} | {} |\n",

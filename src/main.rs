@@ -583,7 +583,7 @@ where
             "ratio": r.ratio, "skewness": s.error_skewness, "goal_rate": s.goal_rate, "tube_exit": r.tube_exit,
             "scaled_log_exit": if r.scaled_log_exit.is_finite() { json!(r.scaled_log_exit) } else { Value::Null },
             // With no exits, the bound eps^2 ln(1/N) that the null stands for.
-            "scaled_log_exit_upper_bound": if r.scaled_log_exit.is_finite() { Value::Null } else { json!(-r.eps * r.eps * (s.runs as f64).ln()) },
+            "scaled_log_exit_upper_bound": r.scaled_log_exit_bound(),
         }));
     }
     let path = write(

@@ -530,8 +530,17 @@ pub struct SeparationRow {
     /// Probability of leaving the tube of radius `delta`.
     pub tube_exit: f64,
     /// `eps^2 ln P(exit)`: should level off as `eps` falls. NaN when no run
-    /// left the tube (then `P < 1/N`; the table and the JSON report that bound).
+    /// left the tube (then `P < 1/N`: see [`SeparationRow::scaled_log_exit_bound`]).
     pub scaled_log_exit: f64,
+}
+
+impl SeparationRow {
+    /// When no run left the tube, the bound `eps^2 ln P < -eps^2 ln N` that
+    /// stands in for [`SeparationRow::scaled_log_exit`]; `None` otherwise.
+    pub fn scaled_log_exit_bound(&self) -> Option<f64> {
+        (!self.scaled_log_exit.is_finite())
+            .then(|| -self.eps * self.eps * (self.stats.runs as f64).ln())
+    }
 }
 
 /// The paper's claim as an experiment: for each `eps`, plan, wrap the LQR
