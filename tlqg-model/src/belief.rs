@@ -171,9 +171,22 @@ impl<M: Dynamics<NX, NU>, S: Observation<NX>, const NX: usize, const NU: usize>
         u_prev: &SVector<D, NU>,
         p_prev: &SMatrix<D, NX, NX>,
     ) -> SMatrix<D, NX, NX> {
+        self.prior_and_jacobian(x_prev, u_prev, p_prev).0
+    }
+
+    /// The prior `P-_t` and `A = df/dx(x_{t-1}, u_{t-1})`.
+    fn prior_and_jacobian<D: Scalar>(
+        &self,
+        x_prev: &SVector<D, NX>,
+        u_prev: &SVector<D, NU>,
+        p_prev: &SMatrix<D, NX, NX>,
+    ) -> (SMatrix<D, NX, NX>, SMatrix<D, NX, NX>) {
         let ud = lift::<D, NX, NU>(u_prev);
         let (_, a) = jacobian_nested(|x| self.dynamics.step(x, &ud), x_prev);
-        symmetrize(&(a * p_prev * a.transpose() + self.q.map(D::from)))
+        (
+            symmetrize(&(a * p_prev * a.transpose() + self.q.map(D::from))),
+            a,
+        )
     }
 
     /// The posterior `P+_t = P-_t - P-_t H^T S^{-1} H P-_t` at `x_t`, with
@@ -239,9 +252,7 @@ impl<M: Dynamics<NX, NU>, S: Observation<NX>, const NX: usize, const NU: usize>
     ) {
         let e2 = self.noise.eps * self.noise.eps;
         // Forward, keeping what the reverse sweep needs.
-        let ud = lift::<D, NX, NU>(u_prev);
-        let (_, a) = jacobian_nested(|x| self.dynamics.step(x, &ud), x_prev);
-        let mut p = symmetrize(&(a * p_prev * a.transpose() + self.q.map(D::from)));
+        let (mut p, a) = self.prior_and_jacobian(x_prev, u_prev, p_prev);
         let nz = self.sensor.nz();
         let mut tape = Vec::with_capacity(nz);
         for i in 0..nz {
