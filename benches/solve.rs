@@ -7,9 +7,7 @@ use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use std::hint::black_box;
 use std::time::Duration;
 use tlqg::paper_car;
-use tlqg::solve::{
-    ClarabelBackend, ConicBackend, InitialGuess, IpmBackend, Settings, solve, solve_with,
-};
+use tlqg::solve::{ClarabelBackend, ConicBackend, IpmBackend, Settings, solve, solve_observed};
 
 fn paper_car_k40(c: &mut Criterion) {
     let problem = paper_car::problem(1.0, 40).unwrap();
@@ -37,15 +35,15 @@ fn backends_k40(c: &mut Criterion) {
     let problem = paper_car::problem(1.0, 40).unwrap();
     let settings = Settings::default();
     let mut g = c.benchmark_group("backend_k40");
-    let backends: [(&str, Box<dyn ConicBackend>); 2] = [
-        ("ipm", Box::new(IpmBackend::default())),
-        ("clarabel", Box::new(ClarabelBackend::default())),
+    // A fresh backend per solve, as `solve` makes one.
+    let backends: [(&str, fn() -> Box<dyn ConicBackend>); 2] = [
+        ("ipm", || Box::new(IpmBackend::default())),
+        ("clarabel", || Box::new(ClarabelBackend::default())),
     ];
-    for (name, mut qp) in backends {
+    for (name, fresh) in backends {
         g.bench_function(name, |b| {
             b.iter(|| {
-                let guess = InitialGuess::Default;
-                solve_with(black_box(&problem), &settings, guess, &mut (), qp.as_mut()).unwrap()
+                solve_observed(black_box(&problem), &settings, &mut (), fresh().as_mut()).unwrap()
             })
         });
     }

@@ -13,7 +13,7 @@
 //! peak memory is that K's alone (the long-horizon table of the README:
 //! `cargo bench --bench sweep -- --isolate --repeat 1 250 500 1000 2000`).
 use tlqg::paper_car;
-use tlqg::solve::{ClarabelBackend, ConicBackend, InitialGuess, IpmBackend, Settings, solve_with};
+use tlqg::solve::{ClarabelBackend, ConicBackend, IpmBackend, Settings, solve_observed};
 
 fn main() {
     let mut repeat = 5usize;
@@ -55,19 +55,21 @@ fn main() {
         max_time: std::time::Duration::from_secs(3600),
         ..Settings::default()
     };
-    let (mut ipm, mut clarabel) = (IpmBackend::default(), ClarabelBackend::default());
-    let qp: &mut dyn ConicBackend = match backend.as_str() {
-        "ipm" => &mut ipm,
-        "clarabel" => &mut clarabel,
-        other => panic!("unknown backend {other:?} (ipm or clarabel)"),
+    // A fresh backend per solve, as `solve` makes one (no warm start carried
+    // from one solve to the next).
+    let fresh = || -> Box<dyn ConicBackend> {
+        match backend.as_str() {
+            "ipm" => Box::new(IpmBackend::default()),
+            "clarabel" => Box::new(ClarabelBackend::default()),
+            other => panic!("unknown backend {other:?} (ipm or clarabel)"),
+        }
     };
     for k in ks {
         let problem = paper_car::problem(1.0, k).expect("valid paper-car");
         let mut best = None::<tlqg::solve::Plan<3, 2>>;
         for _ in 0..repeat {
-            // (paper-car converges from the default guess: no detour retries.)
-            let plan = solve_with(&problem, &settings, InitialGuess::Default, &mut (), qp)
-                .expect("solve runs");
+            let plan =
+                solve_observed(&problem, &settings, &mut (), fresh().as_mut()).expect("solve runs");
             if best
                 .as_ref()
                 .is_none_or(|b| plan.timings.total < b.timings.total)
