@@ -30,13 +30,16 @@ fn k_sweep(c: &mut Criterion) {
     g.finish();
 }
 
+/// Makes a subproblem backend.
+type Fresh = fn() -> Box<dyn ConicBackend>;
+
 /// Paper-car at K = 40 with each conic subproblem backend.
 fn backends_k40(c: &mut Criterion) {
     let problem = paper_car::problem(1.0, 40).unwrap();
     let settings = Settings::default();
     let mut g = c.benchmark_group("backend_k40");
     // A fresh backend per solve, as `solve` makes one.
-    let backends: [(&str, fn() -> Box<dyn ConicBackend>); 2] = [
+    let backends: [(&str, Fresh); 2] = [
         ("ipm", || Box::new(IpmBackend::default())),
         ("clarabel", || Box::new(ClarabelBackend::default())),
     ];
