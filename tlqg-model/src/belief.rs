@@ -4,6 +4,7 @@
 use crate::dynamics::Dynamics;
 use crate::error::{ModelError, finite, positive};
 use crate::sensor::Observation;
+use crate::small;
 use crate::sym::{pack, sym_len, symmetrize, unpack};
 use nalgebra::{SMatrix, SVector};
 use tlqg_ad::{
@@ -183,10 +184,14 @@ impl<M: Dynamics<NX, NU>, S: Observation<NX>, const NX: usize, const NU: usize>
     ) -> (SMatrix<D, NX, NX>, SMatrix<D, NX, NX>) {
         let ud = lift::<D, NX, NU>(u_prev);
         let (_, a) = jacobian_nested(|x| self.dynamics.step(x, &ud), x_prev);
-        (
-            symmetrize(&(a * p_prev * a.transpose() + self.q.map(D::from))),
-            a,
-        )
+        // `Q` is exactly symmetric (symmetrised in `new`), so the sum is too.
+        let mut prior = small::sandwich(&a, p_prev);
+        for j in 0..NX {
+            for i in 0..NX {
+                prior[(i, j)] += D::from(self.q[(i, j)]);
+            }
+        }
+        (prior, a)
     }
 
     /// The posterior `P+_t = P-_t - P-_t H^T S^{-1} H P-_t` at `x_t`, with
@@ -205,16 +210,16 @@ impl<M: Dynamics<NX, NU>, S: Observation<NX>, const NX: usize, const NU: usize>
         for i in 0..self.sensor.nz() {
             let (_, h) = gradient_nested(|x| self.sensor.measure(i, x), x);
             let r = self.sensor.noise_var(i, x) * e2;
-            let ph = p * h;
+            let ph = small::mul_vec(&p, &h);
             let s = h.dot(&ph) + r;
             // `!(a >= b)` also catches NaN.
             if s.re().is_nan() || s.re() < min_s.0 {
                 min_s = (s.re(), i);
             }
             let k = ph / s;
-            p -= k * ph.transpose();
+            small::sym_rank1(&mut p, -1.0, &k, &ph);
         }
-        (symmetrize(&p), min_s)
+        (p, min_s)
     }
 
     /// One step of the covariance recursion: `(P-_t, P+_t)` from
@@ -258,32 +263,37 @@ impl<M: Dynamics<NX, NU>, S: Observation<NX>, const NX: usize, const NU: usize>
         for i in 0..nz {
             let (_, h) = gradient_nested(|x| self.sensor.measure(i, x), x_next);
             let r = self.sensor.noise_var(i, x_next) * e2;
-            let k = p * h;
+            let k = small::mul_vec(&p, &h);
             let s = h.dot(&k) + r;
-            p -= k * k.transpose() / s;
-            tape.push((h, k, s));
+            let ks = k / s;
+            small::sym_rank1(&mut p, -1.0, &ks, &k);
+            tape.push((h, k, ks, s));
         }
         // Reverse.
         let mut pbar = symmetrize(lambda);
         let mut xbar_next = SVector::<D, NX>::from_element(D::from(0.0));
         for i in (0..nz).rev() {
-            let (h, k, s) = tape[i];
-            let p_i = p + k * k.transpose() / s;
-            let g = pbar * k;
+            let (h, k, ks, s) = tape[i];
+            let mut p_i = p;
+            small::sym_rank1(&mut p_i, 1.0, &ks, &k);
+            let g = small::mul_vec(&pbar, &k);
             let c = k.dot(&g) / (s * s);
-            let hbar = (p_i * g) * (D::from(-2.0) / s) + k * (c * 2.0);
+            let hbar = small::mul_vec(&p_i, &g) * (D::from(-2.0) / s) + k * (c * 2.0);
             let (_, _, hv) = hessian_vector_nested(|x| self.sensor.measure(i, x), x_next, &hbar);
             let (_, gvar) = gradient_nested(|x| self.sensor.noise_var(i, x), x_next);
             xbar_next += hv + gvar * (c * e2);
-            pbar = pbar - (g * h.transpose() + h * g.transpose()) / s + h * h.transpose() * c;
+            let gs = g / s;
+            small::sym_rank2(&mut pbar, -2.0, &gs, &h);
+            let hc = h * c;
+            small::sym_rank1(&mut pbar, 1.0, &h, &hc);
             p = p_i;
         }
         // Prediction P- = A P A^T + Q.
-        let pbar_prev = a.transpose() * pbar * a;
-        let abar = (pbar * a * p_prev) * D::from(2.0);
+        let pbar_prev = small::sandwich_t(&a, &pbar);
+        let abar = small::mul(&small::mul(&pbar, &a), p_prev).map(|v| v * 2.0);
         let (_, xbar_prev, ubar) =
             contracted_jacobian_gradient(&Step(&self.dynamics), x_prev, u_prev, &abar);
-        (xbar_prev, ubar, symmetrize(&pbar_prev), xbar_next)
+        (xbar_prev, ubar, pbar_prev, xbar_next)
     }
 
     /// The nominal belief rollout of problem.md from `x0` under `controls`:

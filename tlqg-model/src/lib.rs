@@ -39,6 +39,7 @@ mod cost;
 mod dynamics;
 mod error;
 mod sensor;
+mod small;
 pub mod sym;
 
 pub use belief::{

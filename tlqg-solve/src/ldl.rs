@@ -127,9 +127,14 @@ impl Ldl {
                 let yi = y[i];
                 y[i] = 0.0;
                 let lo = lp[i];
-                let (rows, done) = (&li[lo..end], &lx[lo..end]);
-                for (&r, &l) in rows.iter().zip(done) {
-                    y[r] -= l * yi;
+                for q in lo..end {
+                    // SAFETY: `Ldl::new` builds `li` with every entry a row
+                    // index below `n = y.len()`, and `lo <= end <= lx.len() =
+                    // li.len()` (`end` is a position in column `i`).
+                    unsafe {
+                        let r = *li.get_unchecked(q);
+                        *y.get_unchecked_mut(r) -= *lx.get_unchecked(q) * yi;
+                    }
                 }
                 let lki = yi / d[i];
                 lx[end] = lki;
@@ -149,14 +154,28 @@ impl Ldl {
     }
 
     /// Solves `L D L^T x = b` in place.
+    ///
+    /// # Panics
+    /// If `b`'s length is not the matrix dimension.
     pub(crate) fn solve(&self, b: &mut [f64]) {
         let n = self.n;
+        // Every row index in `li` is below `n` (by construction in `new`),
+        // so this check makes the unchecked accesses below sound.
+        assert_eq!(
+            b.len(),
+            n,
+            "Ldl::solve: right-hand side of the wrong length"
+        );
         for i in 0..n {
             let bi = b[i];
             if bi != 0.0 {
                 let (lo, hi) = (self.lp[i], self.lp[i + 1]);
-                for (&r, &l) in self.li[lo..hi].iter().zip(&self.lx[lo..hi]) {
-                    b[r] -= l * bi;
+                for q in lo..hi {
+                    // SAFETY: see `solve`'s assertion; `q < lp[n] = li.len()`.
+                    unsafe {
+                        let r = *self.li.get_unchecked(q);
+                        *b.get_unchecked_mut(r) -= *self.lx.get_unchecked(q) * bi;
+                    }
                 }
             }
         }
@@ -166,8 +185,11 @@ impl Ldl {
         for i in (0..n).rev() {
             let (lo, hi) = (self.lp[i], self.lp[i + 1]);
             let mut acc = b[i];
-            for (&r, &l) in self.li[lo..hi].iter().zip(&self.lx[lo..hi]) {
-                acc -= l * b[r];
+            for q in lo..hi {
+                // SAFETY: as above.
+                unsafe {
+                    acc -= *self.lx.get_unchecked(q) * *b.get_unchecked(*self.li.get_unchecked(q));
+                }
             }
             b[i] = acc;
         }

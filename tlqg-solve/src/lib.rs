@@ -44,13 +44,16 @@
 //! assert!(plan.residuals.goal_margin.unwrap() >= -1e-6);
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
-#![forbid(unsafe_code)]
+#![deny(unsafe_code)]
 #![warn(missing_docs)]
 #![allow(clippy::needless_range_loop)]
 
 mod error;
 mod exec;
 mod ipm;
+// The one module with `unsafe`: unchecked indexing in the factorisation's
+// inner loops, over indices `Ldl::new` builds in range.
+#[allow(unsafe_code)]
 mod ldl;
 mod observer;
 mod plan;
