@@ -53,6 +53,7 @@ mod chunk;
 mod fd;
 mod nested;
 mod second;
+mod taylor;
 
 pub use nalgebra;
 pub use num_dual;
@@ -71,6 +72,10 @@ pub use nested::{
 };
 pub use second::{
     Dual2, HessianWorkspace, Hyper, ScalarFunction, hessian, hessian_weighted, second_derivatives,
+};
+pub use taylor::{
+    JacobianTaylor, ScalarTaylor, jacobian_taylor, lanes, lift_first, scalar_taylor2,
+    scalar_taylor3,
 };
 
 /// The scalar types model code is generic over: `f64` and every dual number

@@ -8,8 +8,9 @@ use crate::small;
 use crate::sym::{pack, sym_len, symmetrize, unpack};
 use nalgebra::{SMatrix, SVector};
 use tlqg_ad::{
-    BlockFn, JacobianWorkspace, Scalar, VectorFunction, contracted_jacobian_gradient,
-    gradient_nested, hessian_vector_nested, jacobian, jacobian_nested, lift,
+    BlockFn, JacobianTaylor, JacobianWorkspace, Scalar, ScalarTaylor, VectorFunction,
+    contracted_jacobian_gradient, gradient_nested, hessian_vector_nested, jacobian,
+    jacobian_nested, jacobian_taylor, lanes, lift, lift_first, scalar_taylor2, scalar_taylor3,
 };
 
 /// The noise of a belief model: `x_0 ~ N(xbar_0, eps^2 Sigma_x0)`,
@@ -249,20 +250,37 @@ impl<M: Dynamics<NX, NU>, S: Observation<NX>, const NX: usize, const NU: usize>
         p_prev: &SMatrix<D, NX, NX>,
         x_next: &SVector<D, NX>,
         lambda: &SMatrix<D, NX, NX>,
-    ) -> (
-        SVector<D, NX>,
-        SVector<D, NU>,
-        SMatrix<D, NX, NX>,
-        SVector<D, NX>,
-    ) {
+    ) -> Vjp<D, NX, NU> {
+        self.vjp_with(&Nested(self), x_prev, u_prev, p_prev, x_next, lambda)
+    }
+
+    /// The reverse sweep of [`Self::covariance_step_vjp`], with the model's
+    /// own derivatives (`A`, `H`, the noise variances, their derivatives)
+    /// from `md`.
+    fn vjp_with<D: Scalar>(
+        &self,
+        md: &impl ModelDerivatives<D, NX, NU>,
+        x_prev: &SVector<D, NX>,
+        u_prev: &SVector<D, NU>,
+        p_prev: &SMatrix<D, NX, NX>,
+        x_next: &SVector<D, NX>,
+        lambda: &SMatrix<D, NX, NX>,
+    ) -> Vjp<D, NX, NU> {
         let e2 = self.noise.eps * self.noise.eps;
-        // Forward, keeping what the reverse sweep needs.
-        let (mut p, a) = self.prior_and_jacobian(x_prev, u_prev, p_prev);
+        // Forward, keeping what the reverse sweep needs. `Q` is exactly
+        // symmetric (symmetrised in `new`), so the prior is too.
+        let a = md.state_jacobian(x_prev, u_prev);
+        let mut p = small::sandwich(&a, p_prev);
+        for j in 0..NX {
+            for i in 0..NX {
+                p[(i, j)] += D::from(self.q[(i, j)]);
+            }
+        }
         let nz = self.sensor.nz();
         let mut tape = Vec::with_capacity(nz);
         for i in 0..nz {
-            let (_, h) = gradient_nested(|x| self.sensor.measure(i, x), x_next);
-            let r = self.sensor.noise_var(i, x_next) * e2;
+            let h = md.sensor_gradient(i, x_next);
+            let r = md.noise_var(i, x_next) * e2;
             let k = small::mul_vec(&p, &h);
             let s = h.dot(&k) + r;
             let ks = k / s;
@@ -279,8 +297,8 @@ impl<M: Dynamics<NX, NU>, S: Observation<NX>, const NX: usize, const NU: usize>
             let g = small::mul_vec(&pbar, &k);
             let c = k.dot(&g) / (s * s);
             let hbar = small::mul_vec(&p_i, &g) * (D::from(-2.0) / s) + k * (c * 2.0);
-            let (_, _, hv) = hessian_vector_nested(|x| self.sensor.measure(i, x), x_next, &hbar);
-            let (_, gvar) = gradient_nested(|x| self.sensor.noise_var(i, x), x_next);
+            let hv = md.sensor_hessian_vector(i, x_next, &hbar);
+            let gvar = md.noise_var_gradient(i, x_next);
             xbar_next += hv + gvar * (c * e2);
             let gs = g / s;
             small::sym_rank2(&mut pbar, -2.0, &gs, &h);
@@ -291,8 +309,7 @@ impl<M: Dynamics<NX, NU>, S: Observation<NX>, const NX: usize, const NU: usize>
         // Prediction P- = A P A^T + Q.
         let pbar_prev = small::sandwich_t(&a, &pbar);
         let abar = small::mul(&small::mul(&pbar, &a), p_prev).map(|v| v * 2.0);
-        let (_, xbar_prev, ubar) =
-            contracted_jacobian_gradient(&Step(&self.dynamics), x_prev, u_prev, &abar);
+        let (xbar_prev, ubar) = md.contracted_gradient(x_prev, u_prev, &abar);
         (xbar_prev, ubar, pbar_prev, xbar_next)
     }
 
@@ -370,6 +387,11 @@ impl<M: Dynamics<NX, NU>, S: Observation<NX>, const NX: usize, const NU: usize>
     /// The Hessian of `lambda . P+_t` (packed) with respect to the packed
     /// stage vector `w`, by forward mode over [`Self::covariance_step_vjp`]
     /// (two chunked passes for the unicycle's 14 inputs), symmetrised.
+    /// The derivatives of `f`, `h` and `Sigma_v` that the reverse sweep
+    /// needs are taken once, in `f64` and one order higher, and enter the
+    /// passes as first-order duals (see [`tlqg_ad::lift_first`]); the
+    /// result equals forward mode over the nested-dual sweep
+    /// ([`CovarianceGradient`]) up to rounding.
     pub fn covariance_step_hessian(
         &self,
         w: &[f64],
@@ -378,9 +400,25 @@ impl<M: Dynamics<NX, NU>, S: Observation<NX>, const NX: usize, const NU: usize>
         hess: &mut nalgebra::DMatrix<f64>,
         ws: &mut JacobianWorkspace,
     ) {
-        let f = CovarianceGradient {
+        let l = StageLayout { nx: NX, nu: NU };
+        let xp = SVector::<f64, NX>::from_fn(|i, _| w[l.x_prev() + i]);
+        let u = SVector::<f64, NU>::from_fn(|i, _| w[l.u_prev() + i]);
+        let xn = SVector::<f64, NX>::from_fn(|i, _| w[l.x_next() + i]);
+        let taylor = StageTaylor {
+            dynamics: jacobian_taylor(&Step(&self.dynamics), &xp, &u),
+            sensor: (0..self.sensor.nz())
+                .map(|i| {
+                    (
+                        scalar_taylor3(|x| self.sensor.measure(i, x), &xn),
+                        scalar_taylor2(|x| self.sensor.noise_var(i, x), &xn),
+                    )
+                })
+                .collect(),
+        };
+        let f = LiftedGradient {
             model: self,
             lambda,
+            taylor: &taylor,
         };
         jacobian(&f, w, grad, hess, ws);
         let n = hess.nrows();
@@ -522,32 +560,250 @@ impl<M: Dynamics<NX, NU>, S: Observation<NX>, const NX: usize, const NU: usize> 
         self.n_in()
     }
     fn eval<D: Scalar>(&self, w: &[D], y: &mut [D]) {
-        let l = StageLayout { nx: NX, nu: NU };
-        let xp = SVector::<D, NX>::from_fn(|i, _| w[l.x_prev() + i]);
-        let u = SVector::<D, NU>::from_fn(|i, _| w[l.u_prev() + i]);
-        let p: SMatrix<D, NX, NX> = unpack(&w[l.p_prev()..l.x_next()]);
-        let xn = SVector::<D, NX>::from_fn(|i, _| w[l.x_next() + i]);
-        // <Lambda, P> = lambda . pack(P): off-diagonal weights split in two.
-        let lam = SMatrix::<D, NX, NX>::from_fn(|i, j| {
-            let v = self.lambda[crate::sym::sym_index(NX, i, j)];
-            D::from(if i == j { v } else { 0.5 * v })
-        });
-        let (gx, gu, gp, gxn) = self.model.covariance_step_vjp(&xp, &u, &p, &xn, &lam);
-        y[l.x_prev()..l.x_prev() + NX].copy_from_slice(gx.as_slice());
-        y[l.u_prev()..l.u_prev() + NU].copy_from_slice(gu.as_slice());
-        // A packed off-diagonal entry stands for both (i, j) and (j, i).
-        let mut k = l.p_prev();
-        for j in 0..NX {
-            for i in j..NX {
-                y[k] = if i == j {
-                    gp[(i, i)]
-                } else {
-                    gp[(i, j)] + gp[(j, i)]
-                };
-                k += 1;
-            }
+        stage_gradient(self.model, &Nested(self.model), self.lambda, w, y);
+    }
+}
+
+/// [`CovarianceGradient`] with the model's derivatives lifted from
+/// [`StageTaylor`]: exact for `f64` and first-order duals only (how
+/// [`BeliefModel::covariance_step_hessian`] uses it).
+struct LiftedGradient<'a, M, S, const NX: usize, const NU: usize> {
+    model: &'a BeliefModel<M, S, NX, NU>,
+    lambda: &'a [f64],
+    taylor: &'a StageTaylor<NX, NU>,
+}
+
+impl<M: Dynamics<NX, NU>, S: Observation<NX>, const NX: usize, const NU: usize> VectorFunction
+    for LiftedGradient<'_, M, S, NX, NU>
+{
+    fn n_in(&self) -> usize {
+        StageLayout { nx: NX, nu: NU }.len()
+    }
+    fn n_out(&self) -> usize {
+        self.n_in()
+    }
+    fn eval<D: Scalar>(&self, w: &[D], y: &mut [D]) {
+        stage_gradient(self.model, &Lifted(self.taylor), self.lambda, w, y);
+    }
+}
+
+/// The gradient of `lambda . P+_t` (packed weights) with respect to the
+/// packed stage vector `w`, with the model's derivatives from `md`.
+fn stage_gradient<M, S, D, const NX: usize, const NU: usize>(
+    model: &BeliefModel<M, S, NX, NU>,
+    md: &impl ModelDerivatives<D, NX, NU>,
+    lambda: &[f64],
+    w: &[D],
+    y: &mut [D],
+) where
+    M: Dynamics<NX, NU>,
+    S: Observation<NX>,
+    D: Scalar,
+{
+    let l = StageLayout { nx: NX, nu: NU };
+    let xp = SVector::<D, NX>::from_fn(|i, _| w[l.x_prev() + i]);
+    let u = SVector::<D, NU>::from_fn(|i, _| w[l.u_prev() + i]);
+    let p: SMatrix<D, NX, NX> = unpack(&w[l.p_prev()..l.x_next()]);
+    let xn = SVector::<D, NX>::from_fn(|i, _| w[l.x_next() + i]);
+    // <Lambda, P> = lambda . pack(P): off-diagonal weights split in two.
+    let lam = SMatrix::<D, NX, NX>::from_fn(|i, j| {
+        let v = lambda[crate::sym::sym_index(NX, i, j)];
+        D::from(if i == j { v } else { 0.5 * v })
+    });
+    let (gx, gu, gp, gxn) = model.vjp_with(md, &xp, &u, &p, &xn, &lam);
+    y[l.x_prev()..l.x_prev() + NX].copy_from_slice(gx.as_slice());
+    y[l.u_prev()..l.u_prev() + NU].copy_from_slice(gu.as_slice());
+    // A packed off-diagonal entry stands for both (i, j) and (j, i).
+    let mut k = l.p_prev();
+    for j in 0..NX {
+        for i in j..NX {
+            y[k] = if i == j {
+                gp[(i, i)]
+            } else {
+                gp[(i, j)] + gp[(j, i)]
+            };
+            k += 1;
         }
-        y[l.x_next()..l.x_next() + NX].copy_from_slice(gxn.as_slice());
+    }
+    y[l.x_next()..l.x_next() + NX].copy_from_slice(gxn.as_slice());
+}
+
+/// The gradients [`BeliefModel::covariance_step_vjp`] returns:
+/// `(x_{t-1}, u_{t-1}, P+_{t-1}, x_t)`.
+pub type Vjp<D, const NX: usize, const NU: usize> = (
+    SVector<D, NX>,
+    SVector<D, NU>,
+    SMatrix<D, NX, NX>,
+    SVector<D, NX>,
+);
+
+/// Where the covariance step's reverse sweep gets the model's own
+/// derivatives at points of scalar type `D`.
+trait ModelDerivatives<D: Scalar, const NX: usize, const NU: usize> {
+    /// `A = df/dx`.
+    fn state_jacobian(&self, x: &SVector<D, NX>, u: &SVector<D, NU>) -> SMatrix<D, NX, NX>;
+    /// `dh_i/dx`.
+    fn sensor_gradient(&self, i: usize, x: &SVector<D, NX>) -> SVector<D, NX>;
+    /// `(d^2 h_i / dx^2) v`.
+    fn sensor_hessian_vector(
+        &self,
+        i: usize,
+        x: &SVector<D, NX>,
+        v: &SVector<D, NX>,
+    ) -> SVector<D, NX>;
+    /// `Sigma_v(x)_ii`.
+    fn noise_var(&self, i: usize, x: &SVector<D, NX>) -> D;
+    /// `d Sigma_v(x)_ii / dx`.
+    fn noise_var_gradient(&self, i: usize, x: &SVector<D, NX>) -> SVector<D, NX>;
+    /// The gradients in `x` and `u` of `sum_ij w_ij A_ij(x, u)`.
+    fn contracted_gradient(
+        &self,
+        x: &SVector<D, NX>,
+        u: &SVector<D, NU>,
+        w: &SMatrix<D, NX, NX>,
+    ) -> (SVector<D, NX>, SVector<D, NU>);
+}
+
+/// The model's derivatives by nested duals over `D` (any scalar type).
+struct Nested<'a, M, S, const NX: usize, const NU: usize>(&'a BeliefModel<M, S, NX, NU>);
+
+impl<M, S, D, const NX: usize, const NU: usize> ModelDerivatives<D, NX, NU>
+    for Nested<'_, M, S, NX, NU>
+where
+    M: Dynamics<NX, NU>,
+    S: Observation<NX>,
+    D: Scalar,
+{
+    fn state_jacobian(&self, x: &SVector<D, NX>, u: &SVector<D, NU>) -> SMatrix<D, NX, NX> {
+        let ud = lift::<D, NX, NU>(u);
+        jacobian_nested(|x| self.0.dynamics.step(x, &ud), x).1
+    }
+    fn sensor_gradient(&self, i: usize, x: &SVector<D, NX>) -> SVector<D, NX> {
+        gradient_nested(|x| self.0.sensor.measure(i, x), x).1
+    }
+    fn sensor_hessian_vector(
+        &self,
+        i: usize,
+        x: &SVector<D, NX>,
+        v: &SVector<D, NX>,
+    ) -> SVector<D, NX> {
+        hessian_vector_nested(|x| self.0.sensor.measure(i, x), x, v).2
+    }
+    fn noise_var(&self, i: usize, x: &SVector<D, NX>) -> D {
+        self.0.sensor.noise_var(i, x)
+    }
+    fn noise_var_gradient(&self, i: usize, x: &SVector<D, NX>) -> SVector<D, NX> {
+        gradient_nested(|x| self.0.sensor.noise_var(i, x), x).1
+    }
+    fn contracted_gradient(
+        &self,
+        x: &SVector<D, NX>,
+        u: &SVector<D, NU>,
+        w: &SMatrix<D, NX, NX>,
+    ) -> (SVector<D, NX>, SVector<D, NU>) {
+        let (_, gx, gu) = contracted_jacobian_gradient(&Step(&self.0.dynamics), x, u, w);
+        (gx, gu)
+    }
+}
+
+/// `f64` derivatives of the dynamics (the Jacobian `A` to second order)
+/// and of every measurement (to third order) and noise variance (to second
+/// order) at one stage's point.
+struct StageTaylor<const NX: usize, const NU: usize> {
+    dynamics: JacobianTaylor<NX, NU, NX>,
+    #[allow(clippy::type_complexity)]
+    sensor: Vec<(
+        ScalarTaylor<NX>,
+        (f64, SVector<f64, NX>, SMatrix<f64, NX, NX>),
+    )>,
+}
+
+/// The model's derivatives as first-order duals lifted from [`StageTaylor`]
+/// (exact for `f64` and first-order duals at the stage's point only).
+struct Lifted<'a, const NX: usize, const NU: usize>(&'a StageTaylor<NX, NU>);
+
+impl<D: Scalar, const NX: usize, const NU: usize> ModelDerivatives<D, NX, NU>
+    for Lifted<'_, NX, NU>
+{
+    fn state_jacobian(&self, x: &SVector<D, NX>, u: &SVector<D, NU>) -> SMatrix<D, NX, NX> {
+        let t = &self.0.dynamics;
+        let (dx, du) = (lanes(x), lanes(u));
+        SMatrix::from_fn(|i, j| {
+            let mut v = D::from(t.jac[(i, j)]);
+            for k in 0..NX {
+                v += dx[k] * t.da[k][(i, j)];
+            }
+            for k in 0..NU {
+                v += du[k] * t.db[k][(i, j)];
+            }
+            v
+        })
+    }
+    fn sensor_gradient(&self, i: usize, x: &SVector<D, NX>) -> SVector<D, NX> {
+        let t = &self.0.sensor[i].0;
+        let dx = lanes(x);
+        SVector::from_fn(|j, _| lift_first(t.grad[j], &t.hess.column(j).into_owned(), &dx))
+    }
+    fn sensor_hessian_vector(
+        &self,
+        i: usize,
+        x: &SVector<D, NX>,
+        v: &SVector<D, NX>,
+    ) -> SVector<D, NX> {
+        let t = &self.0.sensor[i].0;
+        let dx = lanes(x);
+        SVector::from_fn(|j, _| {
+            let mut acc = D::from(0.0);
+            for l in 0..NX {
+                // (d^2 h)_jl at x, as a first-order dual.
+                let mut hjl = D::from(t.hess[(j, l)]);
+                for k in 0..NX {
+                    hjl += dx[k] * t.third[k][(j, l)];
+                }
+                acc += hjl * v[l];
+            }
+            acc
+        })
+    }
+    fn noise_var(&self, i: usize, x: &SVector<D, NX>) -> D {
+        let (value, grad, _) = &self.0.sensor[i].1;
+        lift_first(*value, grad, &lanes(x))
+    }
+    fn noise_var_gradient(&self, i: usize, x: &SVector<D, NX>) -> SVector<D, NX> {
+        let (_, grad, hess) = &self.0.sensor[i].1;
+        let dx = lanes(x);
+        SVector::from_fn(|j, _| lift_first(grad[j], &hess.column(j).into_owned(), &dx))
+    }
+    fn contracted_gradient(
+        &self,
+        x: &SVector<D, NX>,
+        u: &SVector<D, NU>,
+        w: &SMatrix<D, NX, NX>,
+    ) -> (SVector<D, NX>, SVector<D, NU>) {
+        let t = &self.0.dynamics;
+        let (dx, du) = (lanes(x), lanes(u));
+        // d/dz_k of sum_ij w_ij A_ij, with dA/dz_k lifted to first order.
+        let contract = |first: &SMatrix<f64, NX, NX>,
+                        by_x: &dyn Fn(usize) -> SMatrix<f64, NX, NX>,
+                        by_u: &dyn Fn(usize) -> SMatrix<f64, NX, NX>| {
+            let mut acc = D::from(0.0);
+            for j in 0..NX {
+                for i in 0..NX {
+                    let mut a = D::from(first[(i, j)]);
+                    for l in 0..NX {
+                        a += dx[l] * by_x(l)[(i, j)];
+                    }
+                    for l in 0..NU {
+                        a += du[l] * by_u(l)[(i, j)];
+                    }
+                    acc += w[(i, j)] * a;
+                }
+            }
+            acc
+        };
+        let gx = SVector::from_fn(|k, _| contract(&t.da[k], &|l| t.daa[k][l], &|l| t.dab[k][l]));
+        let gu = SVector::from_fn(|k, _| contract(&t.db[k], &|l| t.dab[l][k], &|l| t.dbb[k][l]));
+        (gx, gu)
     }
 }
 

@@ -9,7 +9,7 @@
 //! summary.ensure(1e-6).unwrap();
 //! ```
 
-use crate::belief::BeliefModel;
+use crate::belief::{BeliefModel, CovarianceGradient};
 use crate::cost::Cost;
 use crate::dynamics::Dynamics;
 use crate::sensor::Observation;
@@ -261,7 +261,10 @@ pub fn sensor<S: Observation<NX>, const NX: usize>(
 }
 
 /// Checks the covariance step's Jacobian and second derivatives with respect
-/// to the packed stage vector `w = [x_{t-1}; u_{t-1}; P+_{t-1}; x_t]`.
+/// to the packed stage vector `w = [x_{t-1}; u_{t-1}; P+_{t-1}; x_t]`, and
+/// the planner's Hessian of a weighted sum of its outputs
+/// ([`BeliefModel::covariance_step_hessian`]) against the second-order
+/// forward pass and against differences of the reverse-sweep gradient.
 pub fn covariance_step<M, S, const NX: usize, const NU: usize>(
     model: &BeliefModel<M, S, NX, NU>,
     w: &[f64],
@@ -271,7 +274,47 @@ where
     M: Dynamics<NX, NU>,
     S: Observation<NX>,
 {
-    vector_function("covariance step", &model.covariance_step_fn(), w, opts)
+    let mut out = vector_function("covariance step", &model.covariance_step_fn(), w, opts);
+    // The Hessian the planner uses (forward over the reverse sweep, with
+    // the model's derivatives lifted from f64) for a fixed weighting of
+    // the packed outputs, against the second-order forward pass and
+    // against differences of the gradient of the reverse sweep.
+    let (n, m) = (w.len(), sym_len(NX));
+    let lambda: Vec<f64> = (0..m).map(|i| 1.0 - 0.37 * i as f64).collect();
+    let (mut grad, mut hess) = (vec![0.0; n], DMatrix::zeros(n, n));
+    model.covariance_step_hessian(
+        w,
+        &lambda,
+        &mut grad,
+        &mut hess,
+        &mut JacobianWorkspace::new(),
+    );
+    let f = model.covariance_step_fn();
+    let (mut val, mut jac) = (vec![0.0; m], DMatrix::zeros(m, n));
+    let mut h2 = DMatrix::zeros(n, n);
+    tlqg_ad::hessian_weighted(
+        &f,
+        w,
+        &lambda,
+        &mut val,
+        &mut jac,
+        &mut h2,
+        &mut HessianWorkspace::new(),
+    );
+    let jtl = jac.transpose() * nalgebra::DVector::from_column_slice(&lambda);
+    out.push(
+        "covariance step: reverse-sweep gradient",
+        &DMatrix::from_column_slice(n, 1, &grad),
+        &DMatrix::from_column_slice(n, 1, jtl.as_slice()),
+    );
+    out.push("covariance step: Hessian (lifted) vs forward", &hess, &h2);
+    let g = CovarianceGradient {
+        model,
+        lambda: &lambda,
+    };
+    let fd = fd_jacobian(|x, y| g.eval::<f64>(x, y), w, n, opts);
+    out.push("covariance step: Hessian (lifted)", &hess, &fd);
+    out
 }
 
 /// Checks a stage cost's gradient and Hessian at `[x_t; P+_t (packed); u_{t-1}]`.

@@ -141,6 +141,15 @@ fn covariance_step_reverse_mode_and_its_hessian() {
         tlqg_ad::hessian_weighted(&f, &w, &lam, &mut val, &mut jac, &mut h2, &mut tlqg_ad::HessianWorkspace::new());
         let scale = h2.amax().max(1.0);
         prop_assert!((&hess - &h2).amax() < 1e-9 * scale, "Hessians differ by {}", (&hess - &h2).amax());
+        // The lifted Hessian against forward mode over the nested-dual sweep.
+        let g = CovarianceGradient { model: &model, lambda: &lam };
+        let (mut g3, mut h3) = (vec![0.0; 14], DMatrix::zeros(14, 14));
+        tlqg_ad::jacobian(&g, &w, &mut g3, &mut h3, &mut tlqg_ad::JacobianWorkspace::new());
+        let h3 = (&h3 + h3.transpose()) * 0.5;
+        prop_assert!((&hess - &h3).amax() < 1e-11 * scale, "lifted vs nested: {}", (&hess - &h3).amax());
+        for i in 0..14 {
+            prop_assert!((grad[i] - g3[i]).abs() < 1e-12 * (1.0 + g3[i].abs()));
+        }
     });
 }
 

@@ -1,0 +1,362 @@
+//! Derivatives to third order at an `f64` point, and their use as the
+//! first-order dual numbers of derivative functions.
+//!
+//! A first-order dual evaluation of any smooth `g` at `x0 + dx` (with `dx`
+//! carrying only derivative lanes) is exactly `g(x0) + g'(x0) dx`. So when
+//! a function differentiated with first-order duals itself needs
+//! derivatives of a model function (the Jacobian `A = df/dx` inside the
+//! covariance step, the Hessian-vector products of a sensor inside its
+//! reverse sweep), those inner derivatives can be formed from `f64`
+//! derivatives one order higher, taken once at the point, instead of by
+//! nested duals over the chunk dual in every pass. [`ScalarTaylor`] and
+//! [`JacobianTaylor`] hold such derivatives; [`lift_first`] builds the
+//! first-order dual of a value from them.
+
+use crate::{BlockFn, Scalar};
+use nalgebra::{Const, SMatrix, SVector, U1};
+use num_dual::{DualSVec, HyperDualVec};
+
+/// A hyper-dual over a dual: second derivatives in `(M, N)` directions
+/// whose entries carry `K` further directions (third order).
+type Third<const M: usize, const N: usize, const K: usize> =
+    HyperDualVec<DualSVec<f64, K>, Const<M>, Const<N>>;
+
+/// Value, gradient, Hessian and third derivatives of a scalar function at
+/// an `f64` point: `third[k][(i, j)] = d^3 g / dx_i dx_j dx_k`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ScalarTaylor<const N: usize> {
+    /// `g(x)`.
+    pub value: f64,
+    /// `dg/dx`.
+    pub grad: SVector<f64, N>,
+    /// `d^2 g / dx^2`.
+    pub hess: SMatrix<f64, N, N>,
+    /// `third[k] = d/dx_k (d^2 g / dx^2)`.
+    pub third: [SMatrix<f64, N, N>; N],
+}
+
+/// Value, gradient and Hessian of a scalar function at an `f64` point, in
+/// one hyper-dual pass.
+pub fn scalar_taylor2<const N: usize>(
+    g: impl Fn(
+        &SVector<HyperDualVec<f64, Const<N>, Const<N>>, N>,
+    ) -> HyperDualVec<f64, Const<N>, Const<N>>,
+    x: &SVector<f64, N>,
+) -> (f64, SVector<f64, N>, SMatrix<f64, N, N>) {
+    let xd = SVector::from_fn(|i, _| {
+        HyperDualVec::<f64, Const<N>, Const<N>>::from_re(x[i])
+            .derivative1(i)
+            .derivative2(i)
+    });
+    let y = g(&xd);
+    let grad = y.eps1.unwrap_generic(Const::<N>, U1);
+    let hess = y.eps1eps2.unwrap_generic(Const::<N>, Const::<N>);
+    (y.re, grad, hess)
+}
+
+/// [`ScalarTaylor`] of `g` at `x`, in one pass (a hyper-dual over a dual).
+pub fn scalar_taylor3<const N: usize>(
+    g: impl Fn(&SVector<Third<N, N, N>, N>) -> Third<N, N, N>,
+    x: &SVector<f64, N>,
+) -> ScalarTaylor<N> {
+    let xd = SVector::from_fn(|i, _| {
+        Third::<N, N, N>::from_re(DualSVec::from_re(x[i]).derivative(i))
+            .derivative1(i)
+            .derivative2(i)
+    });
+    let y = g(&xd);
+    let e1 = y.eps1.unwrap_generic(Const::<N>, U1);
+    let h = y.eps1eps2.unwrap_generic(Const::<N>, Const::<N>);
+    let mut third = [SMatrix::<f64, N, N>::zeros(); N];
+    for i in 0..N {
+        for j in 0..N {
+            let d = h[(i, j)].eps.unwrap_generic(Const::<N>, U1);
+            for k in 0..N {
+                third[k][(i, j)] = d[k];
+            }
+        }
+    }
+    ScalarTaylor {
+        value: y.re.re,
+        grad: e1.map(|v| v.re),
+        hess: h.map(|v| v.re),
+        third,
+    }
+}
+
+/// The Jacobian `J = df/da` of `f(a, b)` at an `f64` point with its first
+/// and second derivatives in `(a, b)`:
+/// `da[k][(i, j)] = d J_ij / d a_k`, `db[k]` likewise in `b_k`, and
+/// `daa[k][l] = d^2 J / da_k da_l`, `dab[k][l] = d^2 J / da_k db_l`,
+/// `dbb[k][l] = d^2 J / db_k db_l`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct JacobianTaylor<const N1: usize, const N2: usize, const M: usize> {
+    /// `J = df/da`.
+    pub jac: SMatrix<f64, M, N1>,
+    /// `dJ/da_k`.
+    pub da: [SMatrix<f64, M, N1>; N1],
+    /// `dJ/db_k`.
+    pub db: [SMatrix<f64, M, N1>; N2],
+    /// `d^2 J / da_k da_l`.
+    pub daa: [[SMatrix<f64, M, N1>; N1]; N1],
+    /// `d^2 J / da_k db_l`.
+    pub dab: [[SMatrix<f64, M, N1>; N2]; N1],
+    /// `d^2 J / db_k db_l`.
+    pub dbb: [[SMatrix<f64, M, N1>; N2]; N2],
+}
+
+/// [`JacobianTaylor`] of `f` at `(a, b)`: three passes of a hyper-dual over
+/// a dual (third derivatives in `(a, a, a)`, `(a, a, b)` and `(b, a, b)`;
+/// the others follow by symmetry).
+pub fn jacobian_taylor<const N1: usize, const N2: usize, const M: usize>(
+    f: &impl BlockFn<N1, N2, M>,
+    a: &SVector<f64, N1>,
+    b: &SVector<f64, N2>,
+) -> JacobianTaylor<N1, N2, M> {
+    let zm = SMatrix::<f64, M, N1>::zeros();
+    let mut out = JacobianTaylor {
+        jac: zm,
+        da: [zm; N1],
+        db: [zm; N2],
+        daa: [[zm; N1]; N1],
+        dab: [[zm; N2]; N1],
+        dbb: [[zm; N2]; N2],
+    };
+    // (a, a, a): eps1 over a (k), eps2 over a (j), inner over a (l).
+    {
+        let ad = SVector::from_fn(|i, _| {
+            Third::<N1, N1, N1>::from_re(DualSVec::from_re(a[i]).derivative(i))
+                .derivative1(i)
+                .derivative2(i)
+        });
+        let bd = b.map(|v| Third::<N1, N1, N1>::from_re(DualSVec::from_re(v)));
+        let y = f.eval(&ad, &bd);
+        for i in 0..M {
+            let e2 = y[i].eps2.unwrap_generic(U1, Const::<N1>);
+            let h = y[i].eps1eps2.unwrap_generic(Const::<N1>, Const::<N1>);
+            for j in 0..N1 {
+                out.jac[(i, j)] = e2[j].re;
+                let d = e2[j].eps.unwrap_generic(Const::<N1>, U1);
+                for k in 0..N1 {
+                    out.da[k][(i, j)] = d[k];
+                    let t = h[(k, j)].eps.unwrap_generic(Const::<N1>, U1);
+                    for l in 0..N1 {
+                        out.daa[k][l][(i, j)] = t[l];
+                    }
+                }
+            }
+        }
+    }
+    // (a, a, b): eps1 over a (k), eps2 over a (j), inner over b (l).
+    {
+        let ad = SVector::from_fn(|i, _| {
+            Third::<N1, N1, N2>::from_re(DualSVec::from_re(a[i]))
+                .derivative1(i)
+                .derivative2(i)
+        });
+        let bd = SVector::from_fn(|i, _| {
+            Third::<N1, N1, N2>::from_re(DualSVec::from_re(b[i]).derivative(i))
+        });
+        let y = f.eval(&ad, &bd);
+        for i in 0..M {
+            let e2 = y[i].eps2.unwrap_generic(U1, Const::<N1>);
+            let h = y[i].eps1eps2.unwrap_generic(Const::<N1>, Const::<N1>);
+            for j in 0..N1 {
+                let d = e2[j].eps.unwrap_generic(Const::<N2>, U1);
+                for l in 0..N2 {
+                    out.db[l][(i, j)] = d[l];
+                }
+                for k in 0..N1 {
+                    let t = h[(k, j)].eps.unwrap_generic(Const::<N2>, U1);
+                    for l in 0..N2 {
+                        out.dab[k][l][(i, j)] = t[l];
+                    }
+                }
+            }
+        }
+    }
+    // (b, a, b): eps1 over b (k), eps2 over a (j), inner over b (l).
+    {
+        let ad = SVector::from_fn(|i, _| {
+            Third::<N2, N1, N2>::from_re(DualSVec::from_re(a[i])).derivative2(i)
+        });
+        let bd = SVector::from_fn(|i, _| {
+            Third::<N2, N1, N2>::from_re(DualSVec::from_re(b[i]).derivative(i)).derivative1(i)
+        });
+        let y = f.eval(&ad, &bd);
+        for i in 0..M {
+            let h = y[i].eps1eps2.unwrap_generic(Const::<N2>, Const::<N1>);
+            for j in 0..N1 {
+                for k in 0..N2 {
+                    let t = h[(k, j)].eps.unwrap_generic(Const::<N2>, U1);
+                    for l in 0..N2 {
+                        out.dbb[k][l][(i, j)] = t[l];
+                    }
+                }
+            }
+        }
+    }
+    out
+}
+
+/// The first-order dual of a quantity with value `value` and gradient
+/// `grad` at the real part of `x`: `value + grad . (x - re x)`.
+///
+/// Exact for `f64` and for first-order duals (whose products of two
+/// derivative lanes vanish); for second-order duals it drops the
+/// curvature, so it must not be used with them.
+#[inline]
+pub fn lift_first<D: Scalar, const N: usize>(
+    value: f64,
+    grad: &SVector<f64, N>,
+    dx: &SVector<D, N>,
+) -> D {
+    let mut v = D::from(value);
+    for k in 0..N {
+        if grad[k] != 0.0 {
+            v += dx[k] * grad[k];
+        }
+    }
+    v
+}
+
+/// `x - re x`: the derivative lanes of `x` with a zero real part, the
+/// argument of [`lift_first`].
+#[inline]
+pub fn lanes<D: Scalar, const N: usize>(x: &SVector<D, N>) -> SVector<D, N> {
+    x.map(|v| v - D::from(v.re()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::Dual1;
+    use nalgebra::{Vector2, Vector3};
+
+    fn g<D: Scalar>(x: &SVector<D, 3>) -> D {
+        (x[0] * x[1]).sin() + x[2].exp() * x[0] * x[0] + (x[1] - x[2]).atan2(x[0] + D::from(2.0))
+    }
+
+    struct F;
+    impl BlockFn<3, 2, 3> for F {
+        fn eval<D: Scalar>(&self, x: &SVector<D, 3>, u: &SVector<D, 2>) -> SVector<D, 3> {
+            let (s, c) = x[2].sin_cos();
+            SVector::from([
+                x[0] + u[0] * c * x[1],
+                x[1] * u[1] * u[0] + u[0] * s,
+                (x[2] * u[1]).exp() + x[0] * x[1] * x[2],
+            ])
+        }
+    }
+
+    /// Central differences of `h` (a map to a matrix) in direction `e_k`.
+    fn fd<const R: usize, const C: usize>(
+        h: impl Fn(&[f64]) -> SMatrix<f64, R, C>,
+        x: &[f64],
+        k: usize,
+    ) -> SMatrix<f64, R, C> {
+        let e = 1e-5;
+        let (mut xp, mut xm) = (x.to_vec(), x.to_vec());
+        xp[k] += e;
+        xm[k] -= e;
+        (h(&xp) - h(&xm)) / (2.0 * e)
+    }
+
+    #[test]
+    fn scalar_taylor_matches_differences_of_lower_orders() {
+        let x = Vector3::new(0.4, -0.7, 0.3);
+        let t = scalar_taylor3(g, &x);
+        let (v, gr, h) = scalar_taylor2(g, &x);
+        assert!((t.value - g(&x)).abs() < 1e-15);
+        assert!((t.value - v).abs() < 1e-15);
+        assert!((t.grad - gr).amax() < 1e-14);
+        assert!((t.hess - h).amax() < 1e-14);
+        for k in 0..3 {
+            let hk = fd(
+                |y| scalar_taylor2(g, &Vector3::from_column_slice(y)).2,
+                x.as_slice(),
+                k,
+            );
+            assert!((t.third[k] - hk).amax() < 1e-7, "third[{k}]");
+        }
+    }
+
+    #[test]
+    fn jacobian_taylor_matches_differences() {
+        let a = Vector3::new(0.4, -0.7, 0.3);
+        let b = Vector2::new(1.1, -0.5);
+        let t = jacobian_taylor(&F, &a, &b);
+        let jac = |y: &[f64]| {
+            crate::jacobian2_nested(
+                &F,
+                &Vector3::new(y[0], y[1], y[2]),
+                &Vector2::new(y[3], y[4]),
+            )
+            .1
+        };
+        let x: Vec<f64> = a.iter().chain(b.iter()).copied().collect();
+        assert!((t.jac - jac(&x)).amax() < 1e-14);
+        for k in 0..3 {
+            assert!((t.da[k] - fd(jac, &x, k)).amax() < 1e-7);
+        }
+        for k in 0..2 {
+            assert!((t.db[k] - fd(jac, &x, 3 + k)).amax() < 1e-7);
+        }
+        let da = |k: usize| {
+            move |y: &[f64]| {
+                jacobian_taylor(
+                    &F,
+                    &Vector3::new(y[0], y[1], y[2]),
+                    &Vector2::new(y[3], y[4]),
+                )
+                .da[k]
+            }
+        };
+        let db = |k: usize| {
+            move |y: &[f64]| {
+                jacobian_taylor(
+                    &F,
+                    &Vector3::new(y[0], y[1], y[2]),
+                    &Vector2::new(y[3], y[4]),
+                )
+                .db[k]
+            }
+        };
+        for k in 0..3 {
+            for l in 0..3 {
+                assert!(
+                    (t.daa[k][l] - fd(da(k), &x, l)).amax() < 1e-6,
+                    "daa[{k}][{l}]"
+                );
+            }
+            for l in 0..2 {
+                assert!(
+                    (t.dab[k][l] - fd(da(k), &x, 3 + l)).amax() < 1e-6,
+                    "dab[{k}][{l}]"
+                );
+            }
+        }
+        for k in 0..2 {
+            for l in 0..2 {
+                assert!(
+                    (t.dbb[k][l] - fd(db(k), &x, 3 + l)).amax() < 1e-6,
+                    "dbb[{k}][{l}]"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn lifted_value_is_the_first_order_dual() {
+        // The dual of dg/dx_0 at a Dual1 point equals lift_first of the
+        // Taylor data.
+        let x = Vector3::new(0.4, -0.7, 0.3);
+        let t = scalar_taylor3(g, &x);
+        let xd: SVector<Dual1, 3> = SVector::from_fn(|i, _| Dual1::from_re(x[i]).derivative(i));
+        let (_, grad) = crate::gradient_nested(g, &xd);
+        let lifted = lift_first(t.grad[0], &t.hess.column(0).into_owned(), &lanes(&xd));
+        assert!((lifted.re - grad[0].re).abs() < 1e-15);
+        let (e1, e2) = (lifted.eps.0.unwrap(), grad[0].eps.0.unwrap());
+        assert!((e1 - e2).amax() < 1e-14);
+    }
+}
