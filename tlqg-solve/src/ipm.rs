@@ -772,7 +772,15 @@ impl Setup {
         z: &mut [f64],
     ) {
         let n = self.n;
-        per_block(&self.blocks, &self.w.wbar, &self.w.eta, omega_mul, r3, z);
+        per_block(
+            &self.blocks,
+            &self.w.wbar,
+            &self.w.eta,
+            omega_mul,
+            |e, v| v / (e * e),
+            r3,
+            z,
+        );
         let mut rhs = std::mem::take(&mut self.w.rhs);
         rhs[..n].copy_from_slice(r1);
         self.ineq.t_mul_add(z, &mut rhs[..n]);
@@ -791,6 +799,7 @@ impl Setup {
             &self.w.wbar,
             &self.w.eta,
             omega_mul,
+            |e, v| v / (e * e),
             z,
             &mut t,
         );
@@ -807,6 +816,13 @@ impl Setup {
         let mut t1 = std::mem::take(&mut self.w.t1);
         let mut t2 = std::mem::take(&mut self.w.t2);
         for (bi, b) in self.blocks.iter().enumerate() {
+            if b.dim == 1 {
+                // Non-negative row: W = eta, lambda o u = lambda u.
+                let i = b.start;
+                t1[i] = self.w.ds_rhs[i] / self.w.lam[i];
+                t2[i] = self.w.eta[bi] * t1[i] + self.w.rz[i];
+                continue;
+            }
             let r = b.start..b.start + b.dim;
             jordan_div(
                 &self.w.lam[r.clone()],
@@ -865,6 +881,7 @@ impl Setup {
                 &self.w.wbar,
                 &self.w.eta,
                 w2_mul,
+                |e, v| e * e * v,
                 &dz,
                 &mut gdx,
             );
@@ -1059,6 +1076,17 @@ impl Setup {
             self.w.ref_tol = set.refinement_ratio * dres.max(pres).max(mu);
             // Scaling.
             for (bi, blk) in self.blocks.iter().enumerate() {
+                if blk.dim == 1 {
+                    let (si, zi) = (self.w.s[blk.start], self.w.z[blk.start]);
+                    if !(si > 0.0 && zi > 0.0) {
+                        return Err("iterate left its cone".into());
+                    }
+                    let eta = (si / zi).sqrt();
+                    self.w.wbar[blk.start] = 1.0;
+                    self.w.eta[bi] = eta;
+                    self.w.lam[blk.start] = eta * zi;
+                    continue;
+                }
                 let r = blk.start..blk.start + blk.dim;
                 let Some(eta) = nt_scaling(
                     &self.w.s[r.clone()],
@@ -1078,6 +1106,11 @@ impl Setup {
             self.factor(false, reg)?;
             // Predictor.
             for blk in &self.blocks {
+                if blk.dim == 1 {
+                    let l = self.w.lam[blk.start];
+                    self.w.ds_rhs[blk.start] = -l * l;
+                    continue;
+                }
                 let r = blk.start..blk.start + blk.dim;
                 jordan_mul(
                     &self.w.lam[r.clone()],
@@ -1113,8 +1146,14 @@ impl Setup {
             };
             // Corrector: d_s = -lambda o lambda - (W^-1 ds_a) o (W dz_a) + sigma mu e.
             for (bi, blk) in self.blocks.iter().enumerate() {
-                let r = blk.start..blk.start + blk.dim;
                 let eta = self.w.eta[bi];
+                if blk.dim == 1 {
+                    let i = blk.start;
+                    let (l, ds, dz) = (self.w.lam[i], self.w.dsa[i], self.w.dza[i]);
+                    self.w.ds_rhs[i] = -l * l - (ds / eta) * (dz * eta) + sigma * mu;
+                    continue;
+                }
+                let r = blk.start..blk.start + blk.dim;
                 scale_winv(
                     &self.w.wbar[r.clone()],
                     eta,
@@ -1165,13 +1204,22 @@ impl Setup {
 
     /// Largest `alpha` with `v + alpha dv` in every cone.
     fn max_step(&self, v: &[f64], dv: &[f64]) -> f64 {
-        self.blocks
-            .iter()
-            .map(|b| {
+        let mut alpha = f64::INFINITY;
+        for b in &self.blocks {
+            let a = if b.dim == 1 {
+                let d = dv[b.start];
+                if d < 0.0 {
+                    -v[b.start] / d
+                } else {
+                    f64::INFINITY
+                }
+            } else {
                 let r = b.start..b.start + b.dim;
                 cone_step(&v[r.clone()], &dv[r])
-            })
-            .fold(f64::INFINITY, f64::min)
+            };
+            alpha = alpha.min(a);
+        }
+        alpha
     }
 }
 
@@ -1179,14 +1227,27 @@ fn inf_norm(v: &[f64]) -> f64 {
     v.iter().fold(0.0f64, |a, x| a.max(x.abs()))
 }
 
-/// A scaling of one cone block: `(w_bar, eta, v, out)`.
-type BlockOp = fn(&[f64], f64, &[f64], &mut [f64]);
-
-/// `out = op v`, block by block, each block with its own scaling.
-fn per_block(blocks: &[Block], wbar: &[f64], eta: &[f64], op: BlockOp, v: &[f64], out: &mut [f64]) {
+/// `out = op v`, block by block, each block with its own scaling
+/// `(w_bar, eta)`; `op(w_bar, eta, v, out)` is inlined at every use, and
+/// the non-negative rows (blocks of one row, `w_bar = 1`) take the scalar
+/// path `scalar(eta, v)`.
+#[inline]
+fn per_block(
+    blocks: &[Block],
+    wbar: &[f64],
+    eta: &[f64],
+    op: impl Fn(&[f64], f64, &[f64], &mut [f64]),
+    scalar: impl Fn(f64, f64) -> f64,
+    v: &[f64],
+    out: &mut [f64],
+) {
     for (b, &e) in blocks.iter().zip(eta) {
-        let r = b.start..b.start + b.dim;
-        op(&wbar[r.clone()], e, &v[r.clone()], &mut out[r]);
+        if b.dim == 1 {
+            out[b.start] = scalar(e, v[b.start]);
+        } else {
+            let r = b.start..b.start + b.dim;
+            op(&wbar[r.clone()], e, &v[r.clone()], &mut out[r]);
+        }
     }
 }
 

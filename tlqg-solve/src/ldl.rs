@@ -17,6 +17,8 @@ pub(crate) struct Ldl {
     li: Vec<usize>,
     lx: Vec<f64>,
     d: Vec<f64>,
+    /// `1 / d`, so that each entry of `L` costs a multiplication.
+    dinv: Vec<f64>,
     /// Row `k`'s pattern in `L` (ascending columns) and the index in `lx`
     /// of each of its entries.
     rp: Vec<usize>,
@@ -80,6 +82,7 @@ impl Ldl {
             lp,
             li,
             d: vec![0.0; n],
+            dinv: vec![0.0; n],
             rp,
             rcol,
             rpos,
@@ -106,6 +109,7 @@ impl Ldl {
             li,
             lx,
             d,
+            dinv,
             rp,
             rcol,
             rpos,
@@ -136,7 +140,7 @@ impl Ldl {
                         *y.get_unchecked_mut(r) -= *lx.get_unchecked(q) * yi;
                     }
                 }
-                let lki = yi / d[i];
+                let lki = yi * dinv[i];
                 lx[end] = lki;
                 dk -= yi * lki;
             }
@@ -149,6 +153,7 @@ impl Ldl {
                 fixed += 1;
             }
             d[k] = dk;
+            dinv[k] = 1.0 / dk;
         }
         Ok(fixed)
     }
@@ -179,8 +184,8 @@ impl Ldl {
                 }
             }
         }
-        for (bi, &di) in b.iter_mut().zip(&self.d) {
-            *bi /= di;
+        for (bi, &di) in b.iter_mut().zip(&self.dinv) {
+            *bi *= di;
         }
         for i in (0..n).rev() {
             let (lo, hi) = (self.lp[i], self.lp[i + 1]);
