@@ -10,7 +10,7 @@ use crate::qp::{ConicBackend, ConicQp, QpStatus};
 use crate::settings::{HessianMode, Settings};
 use crate::transcription::{Layout, ObjFn, StageFn};
 use faer::sparse::{Pair, SparseColMat, SymbolicSparseColMat};
-use nalgebra::{DMatrix, DVector as DVec, SMatrix, SVector};
+use nalgebra::{DMatrix, SMatrix, SVector};
 use std::time::Instant;
 use tlqg_ad::{HessianWorkspace, JacobianWorkspace, hessian_weighted, jacobian};
 use tlqg_model::check::DynamicsFn;
@@ -1039,14 +1039,21 @@ where
         let m = l.m;
         let ns = NX + m;
         let nz = ns + NU;
-        let nwin = l.nwin();
         let mut v = DMatrix::<f64>::zeros(ns, ns);
         let mut blocks = vec![DMatrix::zeros(nz, nz); l.k];
+        let mut ws = ConvexifyWork {
+            m: DMatrix::zeros(ns, ns),
+            mf: DMatrix::zeros(ns, nz),
+            mc: vec![0.0; ns],
+            q: DMatrix::zeros(nz, nz),
+            lin: vec![0.0; nz],
+        };
+        let (mut f, mut cbar) = (DMatrix::<f64>::zeros(ns, nz), vec![0.0; ns]);
         qcorr.fill(0.0);
         for t in (1..=l.k).rev() {
             let sj = &self.stages[t - 1].sjac;
             // Linearised augmented dynamics s_t = F z + cbar, z = (x_{t-1}, P_{t-1}, u_{t-1}).
-            let mut f = DMatrix::<f64>::zeros(ns, nz);
+            // (The zero blocks of F are never written.)
             for i in 0..NX {
                 for j in 0..NX {
                     f[(i, j)] = sj[(i, j)];
@@ -1055,8 +1062,7 @@ where
                     f[(i, ns + j)] = sj[(i, NX + j)];
                 }
             }
-            let bx: Vec<f64> = (0..NX).map(|i| self.b[l.dyn_row(t) + i]).collect();
-            let mut cbar = DVec::zeros(ns);
+            let bx = SVector::<f64, NX>::from_fn(|i, _| self.b[l.dyn_row(t) + i]);
             for i in 0..NX {
                 cbar[i] = bx[i];
             }
@@ -1086,41 +1092,91 @@ where
                 }
                 cbar[row] = acc;
             }
-            // Window = T z + e with T = [I; F], e = [0; cbar].
+            // Window = T z + e with T = [I; F], e = [0; cbar]; with the
+            // window's blocks W11 (z, z), W12 (z, s), W21, W22 and M = W22 + V:
+            // Q = W11 + W12 F + F^T W21 + F^T M F, lin = W12 cbar + F^T M cbar.
             let w = &windows[t - 1];
-            let mut tm = DMatrix::<f64>::zeros(nwin, nz);
-            for i in 0..nz {
-                tm[(i, i)] = 1.0;
+            let (q, lin) = (&mut ws.q, &mut ws.lin);
+            for j in 0..ns {
+                for i in 0..ns {
+                    ws.m[(i, j)] = w[(nz + i, nz + j)] + v[(i, j)];
+                }
             }
-            tm.view_mut((nz, 0), (ns, nz)).copy_from(&f);
-            let wt = w * &tm;
-            let mut q = tm.transpose() * &wt + f.transpose() * &v * &f;
-            let wcol = w.view((0, nz), (nwin, ns)) * &cbar;
-            let mut lin = tm.transpose() * wcol + f.transpose() * (&v * &cbar);
+            // mf = M F, mc = M cbar.
+            for j in 0..nz {
+                for i in 0..ns {
+                    let mut acc = 0.0;
+                    for k in 0..ns {
+                        acc += ws.m[(i, k)] * f[(k, j)];
+                    }
+                    ws.mf[(i, j)] = acc;
+                }
+            }
+            for i in 0..ns {
+                ws.mc[i] = (0..ns).map(|k| ws.m[(i, k)] * cbar[k]).sum();
+            }
+            for j in 0..nz {
+                for i in 0..nz {
+                    let mut acc = w[(i, j)];
+                    for k in 0..ns {
+                        acc += w[(i, nz + k)] * f[(k, j)]
+                            + f[(k, i)] * (w[(nz + k, j)] + ws.mf[(k, j)]);
+                    }
+                    q[(i, j)] = acc;
+                }
+                let mut acc = 0.0;
+                for k in 0..ns {
+                    acc += w[(j, nz + k)] * cbar[k] + f[(k, j)] * ws.mc[k];
+                }
+                lin[j] = acc;
+            }
             // The reduced Hessian in the controls must be safely positive definite.
-            for i in 0..NU {
-                q[(ns + i, ns + i)] += mu;
-            }
-            let quu = q.view((ns, ns), (NU, NU)).into_owned();
-            let quu = (&quu + quu.transpose()) * 0.5;
-            let min_eig = quu.clone().symmetric_eigenvalues().min();
-            if min_eig.is_nan() || min_eig <= 1e-8 * quu.amax().max(1e-8) {
+            let quu = SMatrix::<f64, NU, NU>::from_fn(|i, j| {
+                0.5 * (q[(ns + i, ns + j)] + q[(ns + j, ns + i)]) + if i == j { mu } else { 0.0 }
+            });
+            // Smallest eigenvalue above the margin: Quu - margin I has a
+            // Cholesky factor.
+            if !quu.iter().all(|v| v.is_finite()) {
                 return None;
             }
-            let qus = q.view((ns, 0), (NU, ns)).into_owned();
-            let chol = quu.clone().cholesky()?;
-            let kgain = chol.solve(&qus);
-            gains[t - 1].copy_from(&kgain);
-            let qss = q.view((0, 0), (ns, ns)).into_owned();
-            let vprev = &qss - qus.transpose() * &kgain;
-            let mut blk = DMatrix::<f64>::zeros(nz, nz);
-            let top = qus.transpose() * &kgain;
-            blk.view_mut((0, 0), (ns, ns))
-                .copy_from(&((&top + top.transpose()) * 0.5));
-            blk.view_mut((0, ns), (ns, NU)).copy_from(&qus.transpose());
-            blk.view_mut((ns, 0), (NU, ns)).copy_from(&qus);
-            blk.view_mut((ns, ns), (NU, NU)).copy_from(&quu);
-            blocks[t - 1] = blk;
+            let margin = 1e-8 * quu.amax().max(1e-8);
+            (quu - SMatrix::<f64, NU, NU>::identity() * margin).cholesky()?;
+            let chol = quu.cholesky()?;
+            // K = Quu^-1 Qus, column by column.
+            let kg = &mut gains[t - 1];
+            for j in 0..ns {
+                let col = chol.solve(&SVector::<f64, NU>::from_fn(|i, _| q[(ns + i, j)]));
+                for i in 0..NU {
+                    kg[(i, j)] = col[i];
+                }
+            }
+            // V_{t-1} = Qss - Qus^T K (symmetrised) and the stage's block.
+            let blk = &mut blocks[t - 1];
+            for j in 0..ns {
+                for i in 0..=j {
+                    let mut top = 0.0;
+                    let mut top_t = 0.0;
+                    for r in 0..NU {
+                        top += q[(ns + r, i)] * kg[(r, j)];
+                        top_t += q[(ns + r, j)] * kg[(r, i)];
+                    }
+                    let tsym = 0.5 * (top + top_t);
+                    let vs = 0.5 * (q[(i, j)] + q[(j, i)]) - tsym;
+                    v[(i, j)] = vs;
+                    v[(j, i)] = vs;
+                    blk[(i, j)] = tsym;
+                    blk[(j, i)] = tsym;
+                }
+                for r in 0..NU {
+                    blk[(j, ns + r)] = q[(ns + r, j)];
+                    blk[(ns + r, j)] = q[(ns + r, j)];
+                }
+            }
+            for j in 0..NU {
+                for i in 0..NU {
+                    blk[(ns + i, ns + j)] = quu[(i, j)];
+                }
+            }
             // Linear correction on this stage's variables.
             if t == 1 {
                 for i in 0..NU {
@@ -1131,8 +1187,6 @@ where
                     qcorr[l.col_x(t - 1) + a] += lin[a];
                 }
             }
-            lin.fill(0.0);
-            v = (&vprev + vprev.transpose()) * 0.5;
             if !v.iter().all(|x| x.is_finite()) {
                 return None;
             }
@@ -2152,4 +2206,17 @@ where
         }
     }
     out
+}
+/// Buffers of one convexification sweep (see [`Sqp::convexify`]).
+struct ConvexifyWork {
+    /// `M = W22 + V` (`ns x ns`).
+    m: DMatrix<f64>,
+    /// `M F` (`ns x nz`).
+    mf: DMatrix<f64>,
+    /// `M cbar`.
+    mc: Vec<f64>,
+    /// The stage's `Q` (`nz x nz`).
+    q: DMatrix<f64>,
+    /// The stage's linear term.
+    lin: Vec<f64>,
 }
