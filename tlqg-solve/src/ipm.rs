@@ -22,6 +22,7 @@
 use crate::error::{SolveError, invalid, positive};
 use crate::ldl::Ldl;
 use crate::qp::{ClarabelBackend, Cone, ConicBackend, ConicQp, QpSolution, QpStatus};
+use crate::sparse::RowPattern;
 
 use faer::Side;
 use faer::sparse::linalg::cholesky::{
@@ -205,16 +206,24 @@ struct Block {
     dim: usize,
 }
 
-/// Some rows of `A`, row-wise: the entries' columns, their index into
+/// Some rows of `A`, row-wise: their pattern, each entry's index into
 /// `A`'s values, and those values (gathered per subproblem).
 struct Rows {
-    ptr: Vec<usize>,
-    col: Vec<usize>,
+    pat: RowPattern,
     src: Vec<usize>,
     val: Vec<f64>,
 }
 
 impl Rows {
+    fn new(ptr: Vec<usize>, col: Vec<usize>, src: Vec<usize>, ncols: usize) -> Self {
+        let nnz = col.len();
+        Self {
+            pat: RowPattern::new(ptr, col, ncols),
+            src,
+            val: vec![0.0; nnz],
+        }
+    }
+
     /// Copies the values of the rows' entries out of `A`'s values.
     fn gather(&mut self, av: &[f64]) {
         for (v, &k) in self.val.iter_mut().zip(&self.src) {
@@ -224,24 +233,12 @@ impl Rows {
 
     /// `out = R v`.
     fn mul(&self, v: &[f64], out: &mut [f64]) {
-        for (i, o) in out.iter_mut().enumerate() {
-            let r = self.ptr[i]..self.ptr[i + 1];
-            *o = self.val[r.clone()]
-                .iter()
-                .zip(&self.col[r])
-                .map(|(a, &j)| a * v[j])
-                .sum();
-        }
+        self.pat.mul(&self.val, v, out);
     }
 
     /// `out += R^T v`.
     fn t_mul_add(&self, v: &[f64], out: &mut [f64]) {
-        for (i, &vi) in v.iter().enumerate() {
-            let r = self.ptr[i]..self.ptr[i + 1];
-            for (a, &j) in self.val[r.clone()].iter().zip(&self.col[r]) {
-                out[j] += a * vi;
-            }
-        }
+        self.pat.t_mul_add(&self.val, v, out);
     }
 }
 
@@ -259,6 +256,8 @@ struct Setup {
     /// The equality rows `A_e` and the cone rows `G`, row-wise.
     eq: Rows,
     ineq: Rows,
+    /// `P`, both triangles, row-wise (from its upper triangle).
+    p_full: Rows,
     blocks: Vec<Block>,
     /// Per block: its distinct columns (`bc_ptr`), the local column of each
     /// of its `G` entries (`g_loc`, parallel to `g_col`), and the reduced
@@ -465,6 +464,31 @@ impl Setup {
                 pairs.push((i, j));
             }
         }
+        // P's entries by row, both triangles: (row, column, index in P's values).
+        let mut full: Vec<(usize, usize, usize)> = Vec::with_capacity(2 * pri.len());
+        for j in 0..n {
+            for k in pcp[j]..pcp[j + 1] {
+                let i = pri[k];
+                full.push((i, j, k));
+                if i != j {
+                    full.push((j, i, k));
+                }
+            }
+        }
+        full.sort_unstable();
+        let mut f_ptr = vec![0usize; n + 1];
+        for &(i, _, _) in &full {
+            f_ptr[i + 1] += 1;
+        }
+        for i in 0..n {
+            f_ptr[i + 1] += f_ptr[i];
+        }
+        let p_full = Rows::new(
+            f_ptr,
+            full.iter().map(|e| e.1).collect(),
+            full.iter().map(|e| e.2).collect(),
+            n,
+        );
         for e in 0..ne {
             for &j in &e_col[e_ptr[e]..e_ptr[e + 1]] {
                 pairs.push((j, n + e));
@@ -582,7 +606,6 @@ impl Setup {
             solved: false,
             ref_tol: 0.0,
         };
-        let (ne_nz, ng_nz) = (e_col.len(), g_col.len());
         let mut gd_ptr = vec![0usize];
         for (bi, b) in blocks.iter().enumerate() {
             let nc = bc_ptr[bi + 1] - bc_ptr[bi];
@@ -597,18 +620,9 @@ impl Setup {
             ni,
             eq_row,
             in_row,
-            eq: Rows {
-                ptr: e_ptr,
-                col: e_col,
-                src: e_src,
-                val: vec![0.0; ne_nz],
-            },
-            ineq: Rows {
-                ptr: g_ptr,
-                col: g_col,
-                src: g_src,
-                val: vec![0.0; ng_nz],
-            },
+            eq: Rows::new(e_ptr, e_col, e_src, n),
+            ineq: Rows::new(g_ptr, g_col, g_src, n),
+            p_full,
             blocks,
             bc_ptr,
             g_loc,
@@ -638,6 +652,7 @@ impl Setup {
         let (n, ne) = (self.n, self.ne);
         self.eq.gather(qp.a.val());
         self.ineq.gather(qp.a.val());
+        self.p_full.gather(qp.p.val());
         for (v, &r) in self.w.h.iter_mut().zip(&self.in_row) {
             *v = qp.b[r];
         }
@@ -664,7 +679,7 @@ impl Setup {
             let gb = &mut self.gdense[self.gd_ptr[bi]..self.gd_ptr[bi + 1]];
             for r in 0..b.dim {
                 let row = b.start + r;
-                for k in self.ineq.ptr[row]..self.ineq.ptr[row + 1] {
+                for k in self.ineq.pat.ptr()[row]..self.ineq.pat.ptr()[row + 1] {
                     gb[r * nc + self.g_loc[k]] += self.ineq.val[k];
                 }
             }
@@ -810,7 +825,7 @@ impl Setup {
     /// One Newton solve (see [`IpmBackend`]): residuals in `w.rx/ry/rz`,
     /// the complementarity right-hand side in `w.ds_rhs`; the direction
     /// lands in `w.dx/dy/dz/ds`.
-    fn newton(&mut self, qp: &ConicQp<'_>, refinement: usize) {
+    fn newton(&mut self, refinement: usize) {
         let (n, ne) = (self.n, self.ne);
         // u = lambda \ d_s (into t1), then t2 = r_z + W u.
         let mut t1 = std::mem::take(&mut self.w.t1);
@@ -865,7 +880,7 @@ impl Setup {
         let mut gdx = std::mem::take(&mut self.w.ds);
         for _ in 0..refinement {
             // Residuals of the full system.
-            sym_upper_mul(qp.p, &dx, &mut f1);
+            self.p_full.mul(&dx, &mut f1);
             self.eq.t_mul_add(&dy, &mut f1);
             self.ineq.t_mul_add(&dz, &mut f1);
             for i in 0..n {
@@ -1028,7 +1043,7 @@ impl Setup {
             let mut rx = std::mem::take(&mut w.rx);
             let mut ry = std::mem::take(&mut w.ry);
             let mut rz = std::mem::take(&mut w.rz);
-            sym_upper_mul(qp.p, &self.w.x, &mut rx);
+            self.p_full.mul(&self.w.x, &mut rx);
             let pobj: f64 = (0..n).map(|i| (0.5 * rx[i] + q[i]) * self.w.x[i]).sum();
             for i in 0..n {
                 rx[i] += q[i];
@@ -1124,7 +1139,7 @@ impl Setup {
             // (Not refined: the predictor only sets the centring and the
             // second-order correction; refining it changes no iterate count
             // on paper-car.)
-            self.newton(qp, 0);
+            self.newton(0);
             std::mem::swap(&mut self.w.dx, &mut self.w.dxa);
             std::mem::swap(&mut self.w.dy, &mut self.w.dya);
             std::mem::swap(&mut self.w.dz, &mut self.w.dza);
@@ -1178,7 +1193,7 @@ impl Setup {
                 }
                 self.w.ds_rhs[blk.start] += sigma * mu;
             }
-            self.newton(qp, set.refinement);
+            self.newton(set.refinement);
             let alpha = (0.99
                 * self
                     .max_step(&self.w.s, &self.w.ds)
@@ -1276,7 +1291,8 @@ fn upper_csc(n: usize, pairs: &mut Vec<(usize, usize)>) -> (Vec<usize>, Vec<usiz
     (col_ptr, pairs.iter().map(|&(i, _)| i).collect())
 }
 
-/// `out = P x` for `P` given by its upper triangle.
+/// `out = P x` for `P` given by its upper triangle (the tests' reference).
+#[cfg(test)]
 fn sym_upper_mul(p: SparseColMatRef<'_, usize, f64>, x: &[f64], out: &mut [f64]) {
     out.iter_mut().for_each(|o| *o = 0.0);
     let s = p.symbolic();

@@ -51,8 +51,9 @@
 mod error;
 mod exec;
 mod ipm;
-// The one module with `unsafe`: unchecked indexing in the factorisation's
-// inner loops, over indices `Ldl::new` builds in range.
+// The modules with `unsafe`: unchecked indexing in the factorisation's
+// and the sparse products' inner loops, over indices checked or built in
+// range once per pattern.
 #[allow(unsafe_code)]
 mod ldl;
 mod observer;
@@ -61,6 +62,8 @@ mod policy;
 mod problem;
 mod qp;
 mod settings;
+#[allow(unsafe_code)]
+mod sparse;
 mod sqp;
 mod transcription;
 
