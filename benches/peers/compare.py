@@ -7,7 +7,13 @@ the default interior-point subproblem backend and with Clarabel) and
 then prints a Markdown table with iterations, objectives, solve times and the
 speed-up (IPOPT time / tlqg time).
 
-Usage: python3 benches/peers/compare.py [--repeat 3] [K ...]   (default K: 20 40 80 160 320)
+Each K is timed in rounds: one round solves it with tlqg (both backends)
+and then with IPOPT, back to back, so that the two see the same machine
+(on a shared virtual machine the speed drifts by 20% or more over minutes).
+With --rounds R > 1 the table gives the median of the R rounds' times and
+speed-ups, and the range of the speed-ups.
+
+Usage: python3 benches/peers/compare.py [--repeat 3] [--rounds 1] [K ...]   (default K: 20 40 80 160 320)
 """
 
 import argparse
@@ -32,39 +38,54 @@ def json_lines(text):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--rounds", type=int, default=1)
     ap.add_argument("K", nargs="*", type=int, default=[20, 40, 80, 160, 320])
     args = ap.parse_args()
-    ks = [str(k) for k in args.K]
 
-    def sweep(backend):
+    def sweep(backend, k):
         tl = subprocess.run(
             ["cargo", "bench", "--quiet", "--bench", "sweep", "--",
-             "--repeat", str(args.repeat), "--backend", backend, *ks],
+             "--repeat", str(args.repeat), "--backend", backend, str(k)],
             cwd=ROOT, check=True, capture_output=True, text=True,
         )
-        return {r["K"]: r for r in json_lines(tl.stdout)}
+        return {r["K"]: r for r in json_lines(tl.stdout)}[k]
 
-    ours = sweep("ipm")
-    clar = sweep("clarabel")
-
-    peer = {}
-    for k in args.K:
+    def ipopt(k):
         p = subprocess.run(
             [sys.executable, os.path.join(HERE, "tlqg_casadi.py"), "--K", str(k), "--repeat", str(args.repeat)],
             check=True, capture_output=True, text=True,
         )
-        peer[k] = json_lines(p.stdout)[-1]
+        return json_lines(p.stdout)[-1]
 
+    # rounds[k] = [(tlqg, clarabel, ipopt), ...]
+    rounds = {k: [] for k in args.K}
+    for _ in range(args.rounds):
+        for k in args.K:
+            rounds[k].append((sweep("ipm", k), sweep("clarabel", k), ipopt(k)))
+
+    def median(v):
+        v = sorted(v)
+        n = len(v)
+        return v[n // 2] if n % 2 else 0.5 * (v[n // 2 - 1] + v[n // 2])
+
+    ours = {}
     print("| K | tlqg iterations | tlqg J | tlqg time (s) | tlqg with Clarabel (s) "
           "| IPOPT iterations | IPOPT J | IPOPT time (s) | speed-up |")
     print("|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for k in args.K:
-        a, c, b = ours[k], clar[k], peer[k]
+        rs = rounds[k]
+        a, c, b = rs[0]
+        ours[k] = a
+        t_ours = median([r[0]["solve_time_s"] for r in rs])
+        t_clar = median([r[1]["solve_time_s"] for r in rs])
+        t_peer = median([r[2]["solve_time_s"] for r in rs])
+        ratios = [r[2]["solve_time_s"] / r[0]["solve_time_s"] for r in rs]
+        spread = f" ({min(ratios):.1f}-{max(ratios):.1f})" if len(rs) > 1 else ""
         print(
-            f"| {k} | {a['iterations']} | {a['objective']:.7f} | {a['solve_time_s']:.4f} "
-            f"| {c['solve_time_s']:.4f} "
-            f"| {b['iterations']} | {b['objective']:.7f} | {b['solve_time_s']:.4f} "
-            f"| {b['solve_time_s'] / a['solve_time_s']:.1f}x |"
+            f"| {k} | {a['iterations']} | {a['objective']:.7f} | {t_ours:.4f} "
+            f"| {t_clar:.4f} "
+            f"| {b['iterations']} | {b['objective']:.7f} | {t_peer:.4f} "
+            f"| {median(ratios):.1f}x{spread} |"
         )
     print()
     for k in args.K:
