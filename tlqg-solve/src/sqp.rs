@@ -17,6 +17,12 @@ use tlqg_model::check::DynamicsFn;
 use tlqg_model::sym::{pack, sym_len};
 use tlqg_model::{Cost, Dynamics, ModelError, Observation};
 
+/// Growth of the control-block shift `mu` when the Riccati sweep fails
+/// while the iterate is infeasible.
+const MU_GROWTH: f64 = 10.0;
+/// The same once the iterate is feasible (see [`Sqp::subproblem`]).
+const MU_GROWTH_FEASIBLE: f64 = 2.0;
+
 /// The trust region never shrinks below this (in units of the control scale).
 const MIN_RADIUS: f64 = 1e-8;
 /// Feasible iterations without progress before the solve reports a stall.
@@ -962,7 +968,18 @@ where
                     "the reduced Hessian is not positive definite for any regularisation up to 1e10 (multipliers have grown without bound)".into(),
                 ));
             }
-            self.mu = (self.mu * 10.0).max(1e-6);
+            // Tenfold while infeasible (robust from the guess); twofold once
+            // feasible, so that the shift stays near the least the sweep
+            // needs: a shift several times too large damps every step like
+            // a proximal term and made the feasible phase crawl (paper-car
+            // K = 20, 80, 320: 38, 34, 37 iterations with tenfold, 31, 26,
+            // 27 with twofold; 620 against 510 over 17 cases of K and eps).
+            let growth = if self.meas.primal_inf <= self.set.tol_primal {
+                MU_GROWTH_FEASIBLE
+            } else {
+                MU_GROWTH
+            };
+            self.mu = (self.mu * growth).max(1e-6);
         };
         let p = self.assemble_p(&blocks);
         let qqp: Vec<f64> = (0..self.lay.n)
