@@ -72,19 +72,7 @@ pub(crate) fn sandwich_t<D: Scalar, const N: usize>(
     a: &SMatrix<D, N, N>,
     p: &SMatrix<D, N, N>,
 ) -> SMatrix<D, N, N> {
-    let t = mul(p, a);
-    let mut out = SMatrix::<D, N, N>::from_element(D::from(0.0));
-    for j in 0..N {
-        for i in j..N {
-            let mut acc = a[(0, i)] * t[(0, j)];
-            for k in 1..N {
-                acc += a[(k, i)] * t[(k, j)];
-            }
-            out[(i, j)] = acc;
-        }
-    }
-    mirror(&mut out);
-    out
+    sandwich(&a.transpose(), p)
 }
 
 /// `p += alpha (u v^T + v u^T) / 2` over the lower triangle, mirrored: for

@@ -787,15 +787,7 @@ impl Setup {
         z: &mut [f64],
     ) {
         let n = self.n;
-        per_block(
-            &self.blocks,
-            &self.w.wbar,
-            &self.w.eta,
-            omega_mul,
-            |e, v| v / (e * e),
-            r3,
-            z,
-        );
+        omega_blocks(&self.blocks, &self.w.wbar, &self.w.eta, r3, z);
         let mut rhs = std::mem::take(&mut self.w.rhs);
         rhs[..n].copy_from_slice(r1);
         self.ineq.t_mul_add(z, &mut rhs[..n]);
@@ -809,15 +801,7 @@ impl Setup {
             z[i] -= r3[i];
         }
         let mut t = std::mem::take(&mut self.w.om_t);
-        per_block(
-            &self.blocks,
-            &self.w.wbar,
-            &self.w.eta,
-            omega_mul,
-            |e, v| v / (e * e),
-            z,
-            &mut t,
-        );
+        omega_blocks(&self.blocks, &self.w.wbar, &self.w.eta, z, &mut t);
         z.copy_from_slice(&t);
         self.w.om_t = t;
     }
@@ -1264,6 +1248,11 @@ fn per_block(
             op(&wbar[r.clone()], e, &v[r.clone()], &mut out[r]);
         }
     }
+}
+
+/// `out = W^-2 v` over all blocks.
+fn omega_blocks(blocks: &[Block], wbar: &[f64], eta: &[f64], v: &[f64], out: &mut [f64]) {
+    per_block(blocks, wbar, eta, omega_mul, |e, v| v / (e * e), v, out);
 }
 
 /// `out = W^2 v = eta^2 (2 w w^T - J) v`.
