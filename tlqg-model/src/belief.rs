@@ -185,14 +185,22 @@ impl<M: Dynamics<NX, NU>, S: Observation<NX>, const NX: usize, const NU: usize>
     ) -> (SMatrix<D, NX, NX>, SMatrix<D, NX, NX>) {
         let ud = lift::<D, NX, NU>(u_prev);
         let (_, a) = jacobian_nested(|x| self.dynamics.step(x, &ud), x_prev);
-        // `Q` is exactly symmetric (symmetrised in `new`), so the sum is too.
-        let mut prior = small::sandwich(&a, p_prev);
+        (self.prior_from(&a, p_prev), a)
+    }
+
+    /// `A P+_{t-1} A^T + Q`, exactly symmetric (`Q` is symmetrised in `new`).
+    fn prior_from<D: Scalar>(
+        &self,
+        a: &SMatrix<D, NX, NX>,
+        p_prev: &SMatrix<D, NX, NX>,
+    ) -> SMatrix<D, NX, NX> {
+        let mut prior = small::sandwich(a, p_prev);
         for j in 0..NX {
             for i in 0..NX {
                 prior[(i, j)] += D::from(self.q[(i, j)]);
             }
         }
-        (prior, a)
+        prior
     }
 
     /// The posterior `P+_t = P-_t - P-_t H^T S^{-1} H P-_t` at `x_t`, with
@@ -267,15 +275,9 @@ impl<M: Dynamics<NX, NU>, S: Observation<NX>, const NX: usize, const NU: usize>
         lambda: &SMatrix<D, NX, NX>,
     ) -> Vjp<D, NX, NU> {
         let e2 = self.noise.eps * self.noise.eps;
-        // Forward, keeping what the reverse sweep needs. `Q` is exactly
-        // symmetric (symmetrised in `new`), so the prior is too.
+        // Forward, keeping what the reverse sweep needs.
         let a = md.state_jacobian(x_prev, u_prev);
-        let mut p = small::sandwich(&a, p_prev);
-        for j in 0..NX {
-            for i in 0..NX {
-                p[(i, j)] += D::from(self.q[(i, j)]);
-            }
-        }
+        let mut p = self.prior_from(&a, p_prev);
         let nz = self.sensor.nz();
         let mut tape = Vec::with_capacity(nz);
         for i in 0..nz {

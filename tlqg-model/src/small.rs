@@ -96,7 +96,9 @@ pub(crate) fn sym_rank2<D: Scalar, const N: usize>(
     mirror(p);
 }
 
-/// `p += alpha u u^T` over the lower triangle, mirrored.
+/// `p += alpha u v^T` for `v` a multiple of `u` (so `u v^T` is symmetric):
+/// [`sym_rank2`] with one product per entry, over the lower triangle,
+/// mirrored.
 #[inline]
 pub(crate) fn sym_rank1<D: Scalar, const N: usize>(
     p: &mut SMatrix<D, N, N>,
@@ -104,12 +106,9 @@ pub(crate) fn sym_rank1<D: Scalar, const N: usize>(
     u: &SVector<D, N>,
     v: &SVector<D, N>,
 ) {
-    // `u v^T` with `v` a multiple of `u`: symmetric, so the lower triangle
-    // of `u v^T` is taken as is.
     for j in 0..N {
         for i in j..N {
-            let d = u[i] * v[j];
-            p[(i, j)] += if alpha == 1.0 { d } else { d * alpha };
+            p[(i, j)] += u[i] * v[j] * alpha;
         }
     }
     mirror(p);

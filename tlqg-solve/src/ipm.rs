@@ -1206,12 +1206,7 @@ impl Setup {
         let mut alpha = f64::INFINITY;
         for b in &self.blocks {
             let a = if b.dim == 1 {
-                let d = dv[b.start];
-                if d < 0.0 {
-                    -v[b.start] / d
-                } else {
-                    f64::INFINITY
-                }
+                orthant_step(v[b.start], dv[b.start])
             } else {
                 let r = b.start..b.start + b.dim;
                 cone_step(&v[r.clone()], &dv[r])
@@ -1399,6 +1394,11 @@ fn omega(wbar: &[f64], eta: f64, out: &mut [f64]) {
     }
 }
 
+/// Largest `alpha >= 0` with `v + alpha dv >= 0` (`v > 0`).
+fn orthant_step(v: f64, dv: f64) -> f64 {
+    if dv < 0.0 { -v / dv } else { f64::INFINITY }
+}
+
 /// Largest `alpha >= 0` with `v + alpha dv` in the cone (`v` inside it):
 /// the first root of `(v + a dv)^T J (v + a dv) = 0`.
 fn cone_step(v: &[f64], dv: &[f64]) -> f64 {
@@ -1406,11 +1406,7 @@ fn cone_step(v: &[f64], dv: &[f64]) -> f64 {
         a[0] * b[0] - a[1..].iter().zip(&b[1..]).map(|(x, y)| x * y).sum::<f64>()
     };
     if v.len() == 1 {
-        return if dv[0] < 0.0 {
-            -v[0] / dv[0]
-        } else {
-            f64::INFINITY
-        };
+        return orthant_step(v[0], dv[0]);
     }
     let (a, b, c) = (jdot(dv, dv), jdot(v, dv), jdot(v, v));
     let disc = b * b - a * c;

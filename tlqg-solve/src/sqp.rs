@@ -2224,6 +2224,7 @@ where
     }
     out
 }
+
 /// Buffers of one convexification sweep (see [`Sqp::convexify`]).
 struct ConvexifyWork {
     /// `M = W22 + V` (`ns x ns`).
