@@ -213,12 +213,22 @@ impl<M: Dynamics<NX, NU>, S: Observation<NX>, const NX: usize, const NU: usize>
         p_prior: &SMatrix<D, NX, NX>,
         x: &SVector<D, NX>,
     ) -> (SMatrix<D, NX, NX>, (f64, usize)) {
+        self.update_with(&Nested(self), p_prior, x)
+    }
+
+    /// [`Self::update`] with `H` and the noise variances from `md`.
+    fn update_with<D: Scalar>(
+        &self,
+        md: &impl ModelDerivatives<D, NX, NU>,
+        p_prior: &SMatrix<D, NX, NX>,
+        x: &SVector<D, NX>,
+    ) -> (SMatrix<D, NX, NX>, (f64, usize)) {
         let e2 = self.noise.eps * self.noise.eps;
         let mut p = *p_prior;
         let mut min_s = (f64::INFINITY, 0);
         for i in 0..self.sensor.nz() {
-            let (_, h) = gradient_nested(|x| self.sensor.measure(i, x), x);
-            let r = self.sensor.noise_var(i, x) * e2;
+            let h = md.sensor_gradient(i, x);
+            let r = md.noise_var(i, x) * e2;
             let ph = small::mul_vec(&p, &h);
             let s = h.dot(&ph) + r;
             // `!(a >= b)` also catches NaN.
@@ -243,6 +253,74 @@ impl<M: Dynamics<NX, NU>, S: Observation<NX>, const NX: usize, const NU: usize>
         let prior = self.predict(x_prev, u_prev, p_prev);
         let (post, _) = self.update(&prior, x_next);
         (prior, post)
+    }
+
+    /// The model's derivatives at one stage's point `w` (the packed stage
+    /// vector of [`StageLayout`]), in `f64` and one order above what the
+    /// covariance step uses: the Jacobian `A` of the dynamics to second
+    /// order, every measurement to third and every noise variance to second
+    /// order. [`Self::covariance_step_lifted`] and
+    /// [`Self::covariance_step_hessian_at`] take their inner derivatives
+    /// from it instead of nesting duals.
+    ///
+    /// # Panics
+    /// If `w` is not a stage vector (`w.len() != StageLayout::len`).
+    pub fn stage_taylor(&self, w: &[f64]) -> StageTaylor<NX, NU> {
+        let l = StageLayout { nx: NX, nu: NU };
+        assert_eq!(w.len(), l.len(), "stage_taylor: w is not a stage vector");
+        let xp = SVector::<f64, NX>::from_fn(|i, _| w[l.x_prev() + i]);
+        let u = SVector::<f64, NU>::from_fn(|i, _| w[l.u_prev() + i]);
+        let xn = SVector::<f64, NX>::from_fn(|i, _| w[l.x_next() + i]);
+        StageTaylor {
+            point: w.to_vec(),
+            dynamics: jacobian_taylor(&Step(&self.dynamics), &xp, &u),
+            sensor: (0..self.sensor.nz())
+                .map(|i| {
+                    (
+                        scalar_taylor3(|x| self.sensor.measure(i, x), &xn),
+                        scalar_taylor2(|x| self.sensor.noise_var(i, x), &xn),
+                    )
+                })
+                .collect(),
+        }
+    }
+
+    /// [`Self::covariance_step`]'s posterior `P+_t`, with `A`, `H` and the
+    /// noise variances lifted from `taylor` (see [`tlqg_ad::lift_first`])
+    /// instead of nested duals: the same value and first derivatives,
+    /// cheaper. Valid only for `f64` and first-order duals whose real parts
+    /// are `taylor`'s point.
+    ///
+    /// # Panics
+    /// If `D` carries second or higher derivatives, or the real parts are
+    /// not `taylor`'s point.
+    pub fn covariance_step_lifted<D: Scalar>(
+        &self,
+        taylor: &StageTaylor<NX, NU>,
+        x_prev: &SVector<D, NX>,
+        u_prev: &SVector<D, NU>,
+        p_prev: &SMatrix<D, NX, NX>,
+        x_next: &SVector<D, NX>,
+    ) -> SMatrix<D, NX, NX> {
+        assert!(
+            D::NDERIV <= 1,
+            "covariance_step_lifted: only for f64 and first-order duals"
+        );
+        let l = StageLayout { nx: NX, nu: NU };
+        let at = |off: usize, v: &[D]| {
+            v.iter()
+                .enumerate()
+                .all(|(i, d)| d.re() == taylor.point[off + i])
+        };
+        assert!(
+            at(l.x_prev(), x_prev.as_slice())
+                && at(l.u_prev(), u_prev.as_slice())
+                && at(l.x_next(), x_next.as_slice()),
+            "covariance_step_lifted: not at the stage point of `taylor`"
+        );
+        let md = Lifted(taylor);
+        let prior = self.prior_from(&md.state_jacobian(x_prev, u_prev), p_prev);
+        self.update_with(&md, &prior, x_next).0
     }
 
     /// Reverse mode through one covariance step: the gradients of
@@ -402,26 +480,26 @@ impl<M: Dynamics<NX, NU>, S: Observation<NX>, const NX: usize, const NU: usize>
         hess: &mut nalgebra::DMatrix<f64>,
         ws: &mut JacobianWorkspace,
     ) {
-        let l = StageLayout { nx: NX, nu: NU };
-        let xp = SVector::<f64, NX>::from_fn(|i, _| w[l.x_prev() + i]);
-        let u = SVector::<f64, NU>::from_fn(|i, _| w[l.u_prev() + i]);
-        let xn = SVector::<f64, NX>::from_fn(|i, _| w[l.x_next() + i]);
-        let taylor = StageTaylor {
-            dynamics: jacobian_taylor(&Step(&self.dynamics), &xp, &u),
-            sensor: (0..self.sensor.nz())
-                .map(|i| {
-                    (
-                        scalar_taylor3(|x| self.sensor.measure(i, x), &xn),
-                        scalar_taylor2(|x| self.sensor.noise_var(i, x), &xn),
-                    )
-                })
-                .collect(),
-        };
+        let taylor = self.stage_taylor(w);
+        self.covariance_step_hessian_at(&taylor, lambda, grad, hess, ws);
+    }
+
+    /// [`Self::covariance_step_hessian`] at `taylor`'s point, with the
+    /// model's derivatives already taken there (by [`Self::stage_taylor`]).
+    pub fn covariance_step_hessian_at(
+        &self,
+        taylor: &StageTaylor<NX, NU>,
+        lambda: &[f64],
+        grad: &mut [f64],
+        hess: &mut nalgebra::DMatrix<f64>,
+        ws: &mut JacobianWorkspace,
+    ) {
         let f = LiftedGradient {
             model: self,
             lambda,
-            taylor: &taylor,
+            taylor,
         };
+        let w = &taylor.point;
         jacobian(&f, w, grad, hess, ws);
         let n = hess.nrows();
         for i in 0..n {
@@ -710,8 +788,10 @@ where
 
 /// `f64` derivatives of the dynamics (the Jacobian `A` to second order)
 /// and of every measurement (to third order) and noise variance (to second
-/// order) at one stage's point.
-struct StageTaylor<const NX: usize, const NU: usize> {
+/// order) at one stage's point; see [`BeliefModel::stage_taylor`].
+#[derive(Clone, Debug)]
+pub struct StageTaylor<const NX: usize, const NU: usize> {
+    point: Vec<f64>,
     dynamics: JacobianTaylor<NX, NU, NX>,
     #[allow(clippy::type_complexity)]
     sensor: Vec<(

@@ -43,8 +43,8 @@ mod small;
 pub mod sym;
 
 pub use belief::{
-    BeliefModel, BeliefTrajectory, CovarianceGradient, CovarianceStep, Noise, StageLayout, Vjp,
-    check_covariance,
+    BeliefModel, BeliefTrajectory, CovarianceGradient, CovarianceStep, Noise, StageLayout,
+    StageTaylor, Vjp, check_covariance,
 };
 pub use cost::{
     BuiltinCost, Circle, ControlEffort, Cost, CostSum, ObstacleBarrier, Term, TraceCost, total_cost,

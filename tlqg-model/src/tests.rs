@@ -27,7 +27,19 @@ fn vec_in<const N: usize>(lo: f64, hi: f64) -> impl Strategy<Value = SVector<f64
 fn ensure(summary: check::CheckSummary) -> Result<(), TestCaseError> {
     summary
         .ensure(TOL)
-        .map_err(|e| TestCaseError::fail(format!("{e}\n{summary}")))
+        .map_err(|e| TestCaseError::fail(format!("{e}\n{summary}")))?;
+    // Exact against exact (lifted against nested derivatives, the planner's
+    // Hessian against the forward pass): rounding only.
+    for c in summary.0.iter().filter(|c| c.what.contains("(lifted)")) {
+        let r = c
+            .report
+            .as_ref()
+            .map_err(|e| TestCaseError::fail(e.to_string()))?;
+        if !c.what.contains("Hessian (lifted)") || c.what.ends_with("vs forward") {
+            prop_assert!(r.max_scaled_err < 1e-10, "{}: {}", c.what, r);
+        }
+    }
+    Ok(())
 }
 
 /// One line per built-in model: (name, model, state range, control range).

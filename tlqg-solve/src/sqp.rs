@@ -15,7 +15,7 @@ use std::time::Instant;
 use tlqg_ad::{HessianWorkspace, JacobianWorkspace, hessian_weighted, jacobian};
 use tlqg_model::check::DynamicsFn;
 use tlqg_model::sym::{pack, sym_len};
-use tlqg_model::{Cost, Dynamics, ModelError, Observation};
+use tlqg_model::{Cost, Dynamics, ModelError, Observation, StageTaylor};
 
 /// Growth of the control-block shift `mu` when the Riccati sweep fails
 /// while the iterate is infeasible.
@@ -294,6 +294,9 @@ pub(crate) struct Sqp<'a, M, S, C, G, const NX: usize, const NU: usize> {
     /// Multipliers in row order (covariance rows from the adjoint).
     pub(crate) y: Vec<f64>,
     pub(crate) stages: Vec<StageCache>,
+    /// Every stage's model derivatives at the iterate (from
+    /// [`Sqp::eval_first`]; the Hessians reuse them).
+    pub(crate) taylors: Vec<StageTaylor<NX, NU>>,
     pub(crate) jws: JacobianWorkspace,
     pub(crate) hws: HessianWorkspace,
     pub(crate) penalty: f64,
@@ -504,6 +507,7 @@ where
             it,
             meas: Measures::default(),
             stages,
+            taylors: Vec::new(),
             jws: JacobianWorkspace::new(),
             hws: HessianWorkspace::new(),
             penalty: set.penalty_init,
@@ -624,10 +628,15 @@ where
     fn first_derivatives(&mut self) -> Result<(), Status> {
         self.fill_inputs();
         let prob = self.prob;
+        self.taylors.clear();
         for t in 1..=self.lay.k {
             let c = &mut self.stages[t - 1];
+            self.taylors.push(prob.model.stage_taylor(&c.w));
             jacobian(
-                &StageFn(prob),
+                &StageFn {
+                    p: prob,
+                    taylor: &self.taylors[t - 1],
+                },
                 &c.w,
                 &mut c.sval,
                 &mut c.sjac,
@@ -731,8 +740,8 @@ where
                 );
                 // Covariance: -lambda_cov . Phi over w, forward over reverse.
                 let wc: Vec<f64> = (0..l.m).map(|i| -self.y[l.cov_row(t) + i]).collect();
-                prob.model.covariance_step_hessian(
-                    &c.w,
+                prob.model.covariance_step_hessian_at(
+                    &self.taylors[t - 1],
                     &wc,
                     &mut c.cgrad,
                     &mut c.shess,

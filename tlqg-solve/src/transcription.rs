@@ -12,7 +12,7 @@ use crate::qp::Cone;
 use nalgebra::{SMatrix, SVector};
 use tlqg_ad::VectorFunction;
 use tlqg_model::sym::{pack, sym_len, unpack};
-use tlqg_model::{Cost, Dynamics, Observation, Scalar};
+use tlqg_model::{Cost, Dynamics, Observation, Scalar, StageTaylor};
 
 /// Where everything sits in the variable vector and the rows.
 #[derive(Clone, Debug)]
@@ -225,10 +225,13 @@ impl Layout {
 }
 
 /// The dynamics and covariance step of one stage as one vector function:
-/// `w = [x_{t-1}, u_{t-1}, P+_{t-1}, x_t] -> [f(x_{t-1}, u_{t-1}); Phi(w)]`.
-pub(crate) struct StageFn<'a, M, S, C, G, const NX: usize, const NU: usize>(
-    pub &'a Problem<M, S, C, G, NX, NU>,
-);
+/// `w = [x_{t-1}, u_{t-1}, P+_{t-1}, x_t] -> [f(x_{t-1}, u_{t-1}); Phi(w)]`,
+/// for `f64` and first-order duals at `taylor`'s point (the covariance
+/// step's inner derivatives are lifted from it).
+pub(crate) struct StageFn<'a, M, S, C, G, const NX: usize, const NU: usize> {
+    pub p: &'a Problem<M, S, C, G, NX, NU>,
+    pub taylor: &'a StageTaylor<NX, NU>,
+}
 
 impl<M, S, C, G, const NX: usize, const NU: usize> VectorFunction
     for StageFn<'_, M, S, C, G, NX, NU>
@@ -248,10 +251,10 @@ where
         let u = SVector::<D, NU>::from_fn(|i, _| w[NX + i]);
         let p: SMatrix<D, NX, NX> = unpack(&w[NX + NU..NX + NU + m]);
         let xn = SVector::<D, NX>::from_fn(|i, _| w[NX + NU + m + i]);
-        let model = &self.0.model;
+        let model = &self.p.model;
         let f = model.dynamics().step(&xp, &u);
         y[..NX].copy_from_slice(f.as_slice());
-        let (_, post) = model.covariance_step(&xp, &u, &p, &xn);
+        let post = model.covariance_step_lifted(self.taylor, &xp, &u, &p, &xn);
         pack(&post, &mut y[NX..]);
     }
 }
