@@ -131,7 +131,25 @@ impl Ldl {
                 let yi = y[i];
                 y[i] = 0.0;
                 let lo = lp[i];
-                for q in lo..end {
+                // Four entries at a time (the updates hit distinct rows, so
+                // the result is the same as one at a time).
+                let mut q = lo;
+                while q + 4 <= end {
+                    // SAFETY: as below, for `q..q + 4 <= end`.
+                    unsafe {
+                        let r = [
+                            *li.get_unchecked(q),
+                            *li.get_unchecked(q + 1),
+                            *li.get_unchecked(q + 2),
+                            *li.get_unchecked(q + 3),
+                        ];
+                        for (o, &r) in r.iter().enumerate() {
+                            *y.get_unchecked_mut(r) -= *lx.get_unchecked(q + o) * yi;
+                        }
+                    }
+                    q += 4;
+                }
+                for q in q..end {
                     // SAFETY: `Ldl::new` builds `li` with every entry a row
                     // index below `n = y.len()`, and `lo <= end <= lx.len() =
                     // li.len()` (`end` is a position in column `i`).
