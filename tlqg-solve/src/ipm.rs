@@ -250,6 +250,10 @@ struct Setup {
     n: usize,
     ne: usize,
     ni: usize,
+    /// The first `no` inequality rows are the non-negative ones (blocks
+    /// `0..no`, one row each, `w_bar = 1`, scaled by `eta[i]`); the rest
+    /// are second-order blocks.
+    no: usize,
     /// Original row of each equality and each inequality row.
     eq_row: Vec<usize>,
     in_row: Vec<usize>,
@@ -358,7 +362,8 @@ impl Setup {
         if qp.cones.iter().map(Cone::dim).sum::<usize>() != rows {
             return None;
         }
-        // Rows: equalities and cone blocks.
+        // Rows: equalities, then the non-negative rows (one-row blocks,
+        // all first), then the second-order blocks.
         let mut eq_row = Vec::new();
         let mut in_row = Vec::new();
         let mut blocks = Vec::new();
@@ -375,16 +380,20 @@ impl Setup {
                     }
                     in_row.extend(r..r + d);
                 }
-                Cone::SecondOrder(d) => {
-                    if d == 0 {
-                        return None;
-                    }
-                    blocks.push(Block {
-                        start: in_row.len(),
-                        dim: d,
-                    });
-                    in_row.extend(r..r + d);
-                }
+                Cone::SecondOrder(0) => return None,
+                Cone::SecondOrder(_) => {}
+            }
+            r += c.dim();
+        }
+        let no = in_row.len();
+        let mut r = 0;
+        for c in qp.cones {
+            if let Cone::SecondOrder(d) = *c {
+                blocks.push(Block {
+                    start: in_row.len(),
+                    dim: d,
+                });
+                in_row.extend(r..r + d);
             }
             r += c.dim();
         }
@@ -618,6 +627,7 @@ impl Setup {
             n,
             ne,
             ni,
+            no,
             eq_row,
             in_row,
             eq: Rows::new(e_ptr, e_col, e_src, n),
@@ -691,28 +701,30 @@ impl Setup {
     fn factor(&mut self, identity: bool, reg: f64) -> Result<(), String> {
         let kv = &mut self.kv;
         kv.copy_from_slice(&self.kv_base);
-        for (bi, b) in self.blocks.iter().enumerate() {
+        // Non-negative rows: Omega = z / s, a rank-one term each.
+        for bi in 0..self.no {
+            let nc = self.bc_ptr[bi + 1] - self.bc_ptr[bi];
+            let gb = &self.gdense[self.gd_ptr[bi]..self.gd_ptr[bi + 1]];
+            let mut slot = self.bp_ptr[bi];
+            let om = if identity {
+                1.0
+            } else {
+                let e = self.w.eta[bi];
+                1.0 / (e * e)
+            };
+            for ca in 0..nc {
+                let ga = om * gb[ca];
+                for &gc in &gb[ca..nc] {
+                    kv[self.bp[slot]] += ga * gc;
+                    slot += 1;
+                }
+            }
+        }
+        for (bi, b) in self.blocks.iter().enumerate().skip(self.no) {
             let nc = self.bc_ptr[bi + 1] - self.bc_ptr[bi];
             let d = b.dim;
             let gb = &self.gdense[self.gd_ptr[bi]..self.gd_ptr[bi + 1]];
             let mut slot = self.bp_ptr[bi];
-            if d == 1 {
-                // One non-negative row: Omega = z / s, a rank-one term.
-                let om = if identity {
-                    1.0
-                } else {
-                    let e = self.w.eta[bi];
-                    1.0 / (e * e)
-                };
-                for ca in 0..nc {
-                    let ga = om * gb[ca];
-                    for &gc in &gb[ca..nc] {
-                        kv[self.bp[slot]] += ga * gc;
-                        slot += 1;
-                    }
-                }
-                continue;
-            }
             let om = &mut self.w.om[..d * d];
             if identity {
                 om.iter_mut().for_each(|v| *v = 0.0);
@@ -787,7 +799,7 @@ impl Setup {
         z: &mut [f64],
     ) {
         let n = self.n;
-        omega_blocks(&self.blocks, &self.w.wbar, &self.w.eta, r3, z);
+        omega_blocks(&self.blocks, self.no, &self.w.wbar, &self.w.eta, r3, z);
         let mut rhs = std::mem::take(&mut self.w.rhs);
         rhs[..n].copy_from_slice(r1);
         self.ineq.t_mul_add(z, &mut rhs[..n]);
@@ -801,7 +813,7 @@ impl Setup {
             z[i] -= r3[i];
         }
         let mut t = std::mem::take(&mut self.w.om_t);
-        omega_blocks(&self.blocks, &self.w.wbar, &self.w.eta, z, &mut t);
+        omega_blocks(&self.blocks, self.no, &self.w.wbar, &self.w.eta, z, &mut t);
         z.copy_from_slice(&t);
         self.w.om_t = t;
     }
@@ -814,14 +826,13 @@ impl Setup {
         // u = lambda \ d_s (into t1), then t2 = r_z + W u.
         let mut t1 = std::mem::take(&mut self.w.t1);
         let mut t2 = std::mem::take(&mut self.w.t2);
-        for (bi, b) in self.blocks.iter().enumerate() {
-            if b.dim == 1 {
-                // Non-negative row: W = eta, lambda o u = lambda u.
-                let i = b.start;
-                t1[i] = self.w.ds_rhs[i] / self.w.lam[i];
-                t2[i] = self.w.eta[bi] * t1[i] + self.w.rz[i];
-                continue;
-            }
+        let no = self.no;
+        // Non-negative rows: W = eta, lambda o u = lambda u.
+        for i in 0..no {
+            t1[i] = self.w.ds_rhs[i] / self.w.lam[i];
+            t2[i] = self.w.eta[i] * t1[i] + self.w.rz[i];
+        }
+        for (bi, b) in self.blocks.iter().enumerate().skip(no) {
             let r = b.start..b.start + b.dim;
             jordan_div(
                 &self.w.lam[r.clone()],
@@ -877,6 +888,7 @@ impl Setup {
             self.ineq.mul(&dx, &mut f3);
             per_block(
                 &self.blocks,
+                self.no,
                 &self.w.wbar,
                 &self.w.eta,
                 w2_mul,
@@ -1074,18 +1086,18 @@ impl Setup {
             // this iteration reduces.
             self.w.ref_tol = set.refinement_ratio * dres.max(pres).max(mu);
             // Scaling.
-            for (bi, blk) in self.blocks.iter().enumerate() {
-                if blk.dim == 1 {
-                    let (si, zi) = (self.w.s[blk.start], self.w.z[blk.start]);
-                    if !(si > 0.0 && zi > 0.0) {
-                        return Err("iterate left its cone".into());
-                    }
-                    let eta = (si / zi).sqrt();
-                    self.w.wbar[blk.start] = 1.0;
-                    self.w.eta[bi] = eta;
-                    self.w.lam[blk.start] = eta * zi;
-                    continue;
+            let no = self.no;
+            for i in 0..no {
+                let (si, zi) = (self.w.s[i], self.w.z[i]);
+                if !(si > 0.0 && zi > 0.0) {
+                    return Err("iterate left its cone".into());
                 }
+                let eta = (si / zi).sqrt();
+                self.w.wbar[i] = 1.0;
+                self.w.eta[i] = eta;
+                self.w.lam[i] = eta * zi;
+            }
+            for (bi, blk) in self.blocks.iter().enumerate().skip(no) {
                 let r = blk.start..blk.start + blk.dim;
                 let Some(eta) = nt_scaling(
                     &self.w.s[r.clone()],
@@ -1104,12 +1116,11 @@ impl Setup {
             }
             self.factor(false, reg)?;
             // Predictor.
-            for blk in &self.blocks {
-                if blk.dim == 1 {
-                    let l = self.w.lam[blk.start];
-                    self.w.ds_rhs[blk.start] = -l * l;
-                    continue;
-                }
+            for i in 0..no {
+                let l = self.w.lam[i];
+                self.w.ds_rhs[i] = -l * l;
+            }
+            for blk in &self.blocks[no..] {
                 let r = blk.start..blk.start + blk.dim;
                 jordan_mul(
                     &self.w.lam[r.clone()],
@@ -1144,14 +1155,13 @@ impl Setup {
                 0.0
             };
             // Corrector: d_s = -lambda o lambda - (W^-1 ds_a) o (W dz_a) + sigma mu e.
-            for (bi, blk) in self.blocks.iter().enumerate() {
+            for i in 0..no {
+                let eta = self.w.eta[i];
+                let (l, ds, dz) = (self.w.lam[i], self.w.dsa[i], self.w.dza[i]);
+                self.w.ds_rhs[i] = -l * l - (ds / eta) * (dz * eta) + sigma * mu;
+            }
+            for (bi, blk) in self.blocks.iter().enumerate().skip(no) {
                 let eta = self.w.eta[bi];
-                if blk.dim == 1 {
-                    let i = blk.start;
-                    let (l, ds, dz) = (self.w.lam[i], self.w.dsa[i], self.w.dza[i]);
-                    self.w.ds_rhs[i] = -l * l - (ds / eta) * (dz * eta) + sigma * mu;
-                    continue;
-                }
                 let r = blk.start..blk.start + blk.dim;
                 scale_winv(
                     &self.w.wbar[r.clone()],
@@ -1203,15 +1213,14 @@ impl Setup {
 
     /// Largest `alpha` with `v + alpha dv` in every cone.
     fn max_step(&self, v: &[f64], dv: &[f64]) -> f64 {
+        let no = self.no;
         let mut alpha = f64::INFINITY;
-        for b in &self.blocks {
-            let a = if b.dim == 1 {
-                orthant_step(v[b.start], dv[b.start])
-            } else {
-                let r = b.start..b.start + b.dim;
-                cone_step(&v[r.clone()], &dv[r])
-            };
-            alpha = alpha.min(a);
+        for (&v, &dv) in v[..no].iter().zip(&dv[..no]) {
+            alpha = alpha.min(orthant_step(v, dv));
+        }
+        for b in &self.blocks[no..] {
+            let r = b.start..b.start + b.dim;
+            alpha = alpha.min(cone_step(&v[r.clone()], &dv[r]));
         }
         alpha
     }
@@ -1225,9 +1234,11 @@ fn inf_norm(v: &[f64]) -> f64 {
 /// `(w_bar, eta)`; `op(w_bar, eta, v, out)` is inlined at every use, and
 /// the non-negative rows (blocks of one row, `w_bar = 1`) take the scalar
 /// path `scalar(eta, v)`.
+#[allow(clippy::too_many_arguments)]
 #[inline]
 fn per_block(
     blocks: &[Block],
+    no: usize,
     wbar: &[f64],
     eta: &[f64],
     op: impl Fn(&[f64], f64, &[f64], &mut [f64]),
@@ -1235,19 +1246,25 @@ fn per_block(
     v: &[f64],
     out: &mut [f64],
 ) {
-    for (b, &e) in blocks.iter().zip(eta) {
-        if b.dim == 1 {
-            out[b.start] = scalar(e, v[b.start]);
-        } else {
-            let r = b.start..b.start + b.dim;
-            op(&wbar[r.clone()], e, &v[r.clone()], &mut out[r]);
-        }
+    for ((o, &v), &e) in out[..no].iter_mut().zip(&v[..no]).zip(&eta[..no]) {
+        *o = scalar(e, v);
+    }
+    for (b, &e) in blocks[no..].iter().zip(&eta[no..]) {
+        let r = b.start..b.start + b.dim;
+        op(&wbar[r.clone()], e, &v[r.clone()], &mut out[r]);
     }
 }
 
 /// `out = W^-2 v` over all blocks.
-fn omega_blocks(blocks: &[Block], wbar: &[f64], eta: &[f64], v: &[f64], out: &mut [f64]) {
-    per_block(blocks, wbar, eta, omega_mul, |e, v| v / (e * e), v, out);
+fn omega_blocks(
+    blocks: &[Block],
+    no: usize,
+    wbar: &[f64],
+    eta: &[f64],
+    v: &[f64],
+    out: &mut [f64],
+) {
+    per_block(blocks, no, wbar, eta, omega_mul, |e, v| v / (e * e), v, out);
 }
 
 /// `out = W^2 v = eta^2 (2 w w^T - J) v`.
@@ -1665,6 +1682,51 @@ mod tests {
 
     /// The second subproblem of one pattern reuses the first's analysis and
     /// still solves its own values.
+    /// Cones in any order: the non-negative rows are gathered ahead of the
+    /// second-order blocks internally, and the answer comes back in the
+    /// caller's row order (here bit for bit that of the same rows in the
+    /// usual order).
+    #[test]
+    fn cones_in_any_order_give_the_same_solution() {
+        for seed in 0..10 {
+            let r = random_qp(seed, 1.0);
+            // Rows of r: 3 equalities, 5 non-negative, one 3-row cone.
+            // Reordered: 2 non-negative, the cone, the equalities, 3 non-negative.
+            let order: Vec<usize> = [3, 4, 8, 9, 10, 0, 1, 2, 5, 6, 7].to_vec();
+            let mut at = Vec::new();
+            let sym = r.a.symbolic();
+            let mut new_of = vec![0; order.len()];
+            for (new, &old) in order.iter().enumerate() {
+                new_of[old] = new;
+            }
+            for j in 0..r.a.ncols() {
+                for k in sym.col_ptr()[j]..sym.col_ptr()[j + 1] {
+                    at.push(Triplet::new(new_of[sym.row_idx()[k]], j, r.a.val()[k]));
+                }
+            }
+            let mixed = RandomQp {
+                p: r.p.clone(),
+                q: r.q.clone(),
+                a: SparseColMat::try_new_from_triplets(order.len(), r.a.ncols(), &at).unwrap(),
+                b: order.iter().map(|&o| r.b[o]).collect(),
+                cones: vec![
+                    Cone::Nonneg(2),
+                    Cone::SecondOrder(3),
+                    Cone::Zero(3),
+                    Cone::Nonneg(3),
+                ],
+            };
+            let a = IpmBackend::default().solve(&r.qp());
+            let b = IpmBackend::default().solve(&mixed.qp());
+            assert_eq!(a.status, QpStatus::Solved, "seed {seed}");
+            assert_eq!(b.status, QpStatus::Solved, "seed {seed}");
+            assert_eq!(a.x, b.x, "seed {seed}");
+            for (new, &old) in order.iter().enumerate() {
+                assert_eq!(a.z[old], b.z[new], "seed {seed} row {old}");
+            }
+        }
+    }
+
     #[test]
     fn reuses_the_pattern_analysis() {
         let mut ipm = IpmBackend::default();
