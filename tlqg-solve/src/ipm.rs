@@ -270,9 +270,8 @@ struct Setup {
     g_loc: Vec<usize>,
     bp_ptr: Vec<usize>,
     bp: Vec<usize>,
-    /// The reduced matrix (upper triangle, CSC) and value positions.
-    k_colptr: Vec<usize>,
-    k_rowidx: Vec<usize>,
+    /// The reduced matrix's values (in the factor's pattern, upper
+    /// triangle, CSC) and value positions.
     kv: Vec<f64>,
     kv_base: Vec<f64>,
     /// Dense `G` rows per block (`gd_ptr` into `gdense`).
@@ -642,8 +641,6 @@ impl Setup {
             kv_base: vec![0.0; k_rowidx.len()],
             gdense: vec![0.0; gd_ptr[gd_ptr.len() - 1]],
             gd_ptr,
-            k_colptr,
-            k_rowidx,
             p_pos,
             e_pos,
             diag_pos,
@@ -760,14 +757,7 @@ impl Setup {
             return Err("non-finite reduced system".into());
         }
         self.ldl
-            .factor(
-                &self.k_colptr,
-                &self.k_rowidx,
-                &self.kv,
-                &self.signs,
-                reg.max(1e-12),
-                1e-13,
-            )
+            .factor(&self.kv, &self.signs, reg.max(1e-12), 1e-13)
             .map_err(|e| format!("LDL^T factorisation failed: {e}"))?;
         Ok(())
     }

@@ -12,6 +12,10 @@
 #[derive(Clone, Debug)]
 pub(crate) struct Ldl {
     n: usize,
+    /// The matrix's pattern (upper triangle, CSC; each column ends with
+    /// its diagonal).
+    col_ptr: Vec<usize>,
+    row_idx: Vec<usize>,
     /// `L` (strictly lower, unit diagonal implied) in CSC.
     lp: Vec<usize>,
     li: Vec<usize>,
@@ -31,6 +35,10 @@ pub(crate) struct Ldl {
 impl Ldl {
     /// Symbolic analysis of the upper-triangular CSC pattern (`col_ptr`,
     /// `row_idx`, rows sorted within each column, diagonal present).
+    ///
+    /// # Panics
+    /// If the pattern is not such (a column that does not end with its
+    /// diagonal, a row index out of range).
     pub(crate) fn new(n: usize, col_ptr: &[usize], row_idx: &[usize]) -> Self {
         const NONE: usize = usize::MAX;
         // Elimination tree and the pattern of each row of L.
@@ -39,7 +47,17 @@ impl Ldl {
         let mut rp = vec![0usize; n + 1];
         let mut rcol: Vec<usize> = Vec::new();
         let mut count = vec![0usize; n];
+        assert_eq!(col_ptr.len(), n + 1, "Ldl::new: column pointers");
         for k in 0..n {
+            let (c0, c1) = (col_ptr[k], col_ptr[k + 1]);
+            assert!(
+                c0 < c1 && c1 <= row_idx.len() && row_idx[c1 - 1] == k,
+                "Ldl::new: column {k} does not end with its diagonal"
+            );
+            assert!(
+                row_idx[c0..c1 - 1].iter().all(|&i| i < k),
+                "Ldl::new: column {k} has an entry below the diagonal"
+            );
             mark[k] = k;
             let start = rcol.len();
             for &i0 in &row_idx[col_ptr[k]..col_ptr[k + 1]] {
@@ -78,6 +96,8 @@ impl Ldl {
         }
         Self {
             n,
+            col_ptr: col_ptr.to_vec(),
+            row_idx: row_idx.to_vec(),
             lx: vec![0.0; lp[n]],
             lp,
             li,
@@ -94,10 +114,11 @@ impl Ldl {
     /// pattern given to [`Ldl::new`]). A pivot `d_k` with
     /// `signs[k] * d_k < eps` becomes `signs[k] * delta`; returns how many
     /// did, or an error if a pivot is not finite.
+    ///
+    /// # Panics
+    /// If `vals` does not have one value per entry of the pattern.
     pub(crate) fn factor(
         &mut self,
-        col_ptr: &[usize],
-        row_idx: &[usize],
         vals: &[f64],
         signs: &[i8],
         delta: f64,
@@ -105,6 +126,8 @@ impl Ldl {
     ) -> Result<usize, String> {
         let Self {
             n,
+            col_ptr,
+            row_idx,
             lp,
             li,
             lx,
@@ -115,22 +138,33 @@ impl Ldl {
             rpos,
             y,
         } = self;
+        assert_eq!(
+            vals.len(),
+            row_idx.len(),
+            "Ldl::factor: values of the wrong length"
+        );
         let mut fixed = 0;
         for k in 0..*n {
-            let mut dk = 0.0;
-            let (c0, c1) = (col_ptr[k], col_ptr[k + 1]);
+            // Column k: entries above the diagonal, then the diagonal
+            // (checked in `new`).
+            let (c0, c1) = (col_ptr[k], col_ptr[k + 1] - 1);
+            let mut dk = vals[c1];
             for (&i, &v) in row_idx[c0..c1].iter().zip(&vals[c0..c1]) {
-                if i < k {
-                    y[i] = v;
-                } else if i == k {
-                    dk = v;
+                // SAFETY: `new` checked `i < k < n = y.len()`.
+                unsafe {
+                    *y.get_unchecked_mut(i) = v;
                 }
             }
             let (q0, q1) = (rp[k], rp[k + 1]);
             for (&i, &end) in rcol[q0..q1].iter().zip(&rpos[q0..q1]) {
-                let yi = y[i];
-                y[i] = 0.0;
-                let lo = lp[i];
+                // SAFETY: `Ldl::new` builds `rcol` with column indices
+                // `i < k < n` (`y`, `lp`, `dinv` have at least `n` entries)
+                // and `rpos` with positions `end < lx.len()`.
+                let (yi, lo, di) = unsafe {
+                    let yi = *y.get_unchecked(i);
+                    *y.get_unchecked_mut(i) = 0.0;
+                    (yi, *lp.get_unchecked(i), *dinv.get_unchecked(i))
+                };
                 // Four entries at a time (the updates hit distinct rows, so
                 // the result is the same as one at a time).
                 let mut q = lo;
@@ -158,8 +192,11 @@ impl Ldl {
                         *y.get_unchecked_mut(r) -= *lx.get_unchecked(q) * yi;
                     }
                 }
-                let lki = yi * dinv[i];
-                lx[end] = lki;
+                let lki = yi * di;
+                // SAFETY: as above.
+                unsafe {
+                    *lx.get_unchecked_mut(end) = lki;
+                }
                 dk -= yi * lki;
             }
             let s = f64::from(signs[k]);
@@ -261,7 +298,7 @@ mod tests {
         }
         let mut f = Ldl::new(n, &cp, &ri);
         let signs = [1, 1, 1, 1, -1, -1];
-        assert_eq!(f.factor(&cp, &ri, &vals, &signs, 1e-12, 0.0).unwrap(), 0);
+        assert_eq!(f.factor(&vals, &signs, 1e-12, 0.0).unwrap(), 0);
         let b = [1.0, -2.0, 0.5, 3.0, 0.25, -1.0];
         let mut x = b.to_vec();
         f.solve(&mut x);
@@ -271,11 +308,20 @@ mod tests {
         }
         // A second factorisation with other values reuses the pattern.
         let vals2: Vec<f64> = vals.iter().map(|v| 2.0 * v).collect();
-        f.factor(&cp, &ri, &vals2, &signs, 1e-12, 0.0).unwrap();
+        f.factor(&vals2, &signs, 1e-12, 0.0).unwrap();
         let mut x2 = b.to_vec();
         f.solve(&mut x2);
         for i in 0..n {
             assert!((2.0 * x2[i] - x[i]).abs() < 1e-12);
         }
+    }
+
+    /// The numeric factor trusts the pattern `new` checked: a column
+    /// without its diagonal last is refused there.
+    #[test]
+    #[should_panic(expected = "does not end with its diagonal")]
+    fn refuses_a_pattern_without_diagonals() {
+        // Column 1 holds only row 0.
+        Ldl::new(2, &[0, 1, 2], &[0, 0]);
     }
 }
