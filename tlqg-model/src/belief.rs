@@ -257,9 +257,9 @@ impl<M: Dynamics<NX, NU>, S: Observation<NX>, const NX: usize, const NU: usize>
 
     /// The model's derivatives at one stage's point `w` (the packed stage
     /// vector of [`StageLayout`]), in `f64` and one order above what the
-    /// covariance step uses: the Jacobian `A` of the dynamics to second
-    /// order, every measurement to third and every noise variance to second
-    /// order. [`Self::covariance_step_lifted`] and
+    /// covariance step's reverse sweep uses (enough for its Hessian): the
+    /// Jacobian `A` of the dynamics to second order, every measurement to
+    /// third and every noise variance to second order. [`Self::covariance_step_lifted`] and
     /// [`Self::covariance_step_hessian_at`] take their inner derivatives
     /// from it instead of nesting duals.
     ///
@@ -308,9 +308,10 @@ impl<M: Dynamics<NX, NU>, S: Observation<NX>, const NX: usize, const NU: usize>
         );
         let l = StageLayout { nx: NX, nu: NU };
         let at = |off: usize, v: &[D]| {
-            v.iter()
-                .enumerate()
-                .all(|(i, d)| d.re() == taylor.point[off + i])
+            v.iter().enumerate().all(|(i, d)| {
+                let (a, b) = (d.re(), taylor.point[off + i]);
+                a == b || (a.is_nan() && b.is_nan())
+            })
         };
         assert!(
             at(l.x_prev(), x_prev.as_slice())
@@ -798,6 +799,13 @@ pub struct StageTaylor<const NX: usize, const NU: usize> {
         ScalarTaylor<NX>,
         (f64, SVector<f64, NX>, SMatrix<f64, NX, NX>),
     )>,
+}
+
+impl<const NX: usize, const NU: usize> StageTaylor<NX, NU> {
+    /// The packed stage vector the derivatives were taken at.
+    pub fn point(&self) -> &[f64] {
+        &self.point
+    }
 }
 
 /// The model's derivatives as first-order duals lifted from [`StageTaylor`]

@@ -261,10 +261,13 @@ pub fn sensor<S: Observation<NX>, const NX: usize>(
 }
 
 /// Checks the covariance step's Jacobian and second derivatives with respect
-/// to the packed stage vector `w = [x_{t-1}; u_{t-1}; P+_{t-1}; x_t]`, and
-/// the planner's Hessian of a weighted sum of its outputs
-/// ([`BeliefModel::covariance_step_hessian`]) against the second-order
-/// forward pass and against differences of the reverse-sweep gradient.
+/// to the packed stage vector `w = [x_{t-1}; u_{t-1}; P+_{t-1}; x_t]`
+/// against finite differences; the planner's Hessian of a weighted sum of
+/// its outputs ([`BeliefModel::covariance_step_hessian`]) against the
+/// second-order forward pass and against differences of the reverse-sweep
+/// gradient; and the planner's first derivatives (the step with lifted
+/// inner derivatives, [`BeliefModel::covariance_step_lifted`]) against the
+/// nested-dual value and Jacobian.
 pub fn covariance_step<M, S, const NX: usize, const NU: usize>(
     model: &BeliefModel<M, S, NX, NU>,
     w: &[f64],

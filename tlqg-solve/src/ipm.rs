@@ -1222,8 +1222,8 @@ fn inf_norm(v: &[f64]) -> f64 {
 
 /// `out = op v`, block by block, each block with its own scaling
 /// `(w_bar, eta)`; `op(w_bar, eta, v, out)` is inlined at every use, and
-/// the non-negative rows (blocks of one row, `w_bar = 1`) take the scalar
-/// path `scalar(eta, v)`.
+/// the first `no` blocks (the non-negative rows, `w_bar = 1`) take the
+/// scalar path `scalar(eta, v)`.
 #[allow(clippy::too_many_arguments)]
 #[inline]
 fn per_block(
@@ -1670,8 +1670,6 @@ mod tests {
         assert_eq!(ipm.counts, (60, 0));
     }
 
-    /// The second subproblem of one pattern reuses the first's analysis and
-    /// still solves its own values.
     /// Cones in any order: the non-negative rows are gathered ahead of the
     /// second-order blocks internally, and the answer comes back in the
     /// caller's row order (here bit for bit that of the same rows in the
@@ -1717,6 +1715,8 @@ mod tests {
         }
     }
 
+    /// The second subproblem of one pattern reuses the first's analysis and
+    /// still solves its own values.
     #[test]
     fn reuses_the_pattern_analysis() {
         let mut ipm = IpmBackend::default();

@@ -185,7 +185,7 @@ impl Ldl {
                 }
                 for q in q..end {
                     // SAFETY: `Ldl::new` builds `li` with every entry a row
-                    // index below `n = y.len()`, and `lo <= end <= lx.len() =
+                    // index below `n = y.len()`, and `lo <= end < lx.len() =
                     // li.len()` (`end` is a position in column `i`).
                     unsafe {
                         let r = *li.get_unchecked(q);

@@ -628,14 +628,19 @@ where
     fn first_derivatives(&mut self) -> Result<(), Status> {
         self.fill_inputs();
         let prob = self.prob;
+        // The model's derivatives to third order serve the exact Hessian
+        // too; without it, nested duals are cheaper.
+        let lifted = self.set.hessian == HessianMode::Exact;
         self.taylors.clear();
         for t in 1..=self.lay.k {
             let c = &mut self.stages[t - 1];
-            self.taylors.push(prob.model.stage_taylor(&c.w));
+            if lifted {
+                self.taylors.push(prob.model.stage_taylor(&c.w));
+            }
             jacobian(
                 &StageFn {
                     p: prob,
-                    taylor: &self.taylors[t - 1],
+                    taylor: self.taylors.get(t - 1),
                 },
                 &c.w,
                 &mut c.sval,
@@ -738,8 +743,10 @@ where
                     &mut c.dhess,
                     &mut self.hws,
                 );
-                // Covariance: -lambda_cov . Phi over w, forward over reverse.
+                // Covariance: -lambda_cov . Phi over w, forward over reverse,
+                // with the model's derivatives taken by `eval_first` here.
                 let wc: Vec<f64> = (0..l.m).map(|i| -self.y[l.cov_row(t) + i]).collect();
+                debug_assert_eq!(self.taylors[t - 1].point(), &c.w[..]);
                 prob.model.covariance_step_hessian_at(
                     &self.taylors[t - 1],
                     &wc,

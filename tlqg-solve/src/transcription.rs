@@ -225,12 +225,13 @@ impl Layout {
 }
 
 /// The dynamics and covariance step of one stage as one vector function:
-/// `w = [x_{t-1}, u_{t-1}, P+_{t-1}, x_t] -> [f(x_{t-1}, u_{t-1}); Phi(w)]`,
-/// for `f64` and first-order duals at `taylor`'s point (the covariance
-/// step's inner derivatives are lifted from it).
+/// `w = [x_{t-1}, u_{t-1}, P+_{t-1}, x_t] -> [f(x_{t-1}, u_{t-1}); Phi(w)]`.
+/// With `taylor`, only for `f64` and first-order duals at its point (the
+/// covariance step's inner derivatives are lifted from it); without, by
+/// nested duals, for any scalar type.
 pub(crate) struct StageFn<'a, M, S, C, G, const NX: usize, const NU: usize> {
     pub p: &'a Problem<M, S, C, G, NX, NU>,
-    pub taylor: &'a StageTaylor<NX, NU>,
+    pub taylor: Option<&'a StageTaylor<NX, NU>>,
 }
 
 impl<M, S, C, G, const NX: usize, const NU: usize> VectorFunction
@@ -254,7 +255,10 @@ where
         let model = &self.p.model;
         let f = model.dynamics().step(&xp, &u);
         y[..NX].copy_from_slice(f.as_slice());
-        let post = model.covariance_step_lifted(self.taylor, &xp, &u, &p, &xn);
+        let post = match self.taylor {
+            Some(t) => model.covariance_step_lifted(t, &xp, &u, &p, &xn),
+            None => model.covariance_step(&xp, &u, &p, &xn).1,
+        };
         pack(&post, &mut y[NX..]);
     }
 }
