@@ -268,9 +268,7 @@ impl<M: Dynamics<NX, NU>, S: Observation<NX>, const NX: usize, const NU: usize>
     pub fn stage_taylor(&self, w: &[f64]) -> StageTaylor<NX, NU> {
         let l = StageLayout { nx: NX, nu: NU };
         assert_eq!(w.len(), l.len(), "stage_taylor: w is not a stage vector");
-        let xp = SVector::<f64, NX>::from_fn(|i, _| w[l.x_prev() + i]);
-        let u = SVector::<f64, NU>::from_fn(|i, _| w[l.u_prev() + i]);
-        let xn = SVector::<f64, NX>::from_fn(|i, _| w[l.x_next() + i]);
+        let (xp, u, _, xn) = split_stage::<f64, NX, NU>(w);
         StageTaylor {
             point: w.to_vec(),
             dynamics: jacobian_taylor(&Step(&self.dynamics), &xp, &u),
@@ -450,7 +448,17 @@ impl<M: Dynamics<NX, NU>, S: Observation<NX>, const NX: usize, const NU: usize>
     /// vector `[x_{t-1}; u_{t-1}; P+_{t-1} (packed); x_t]` with the packed
     /// `P+_t` as output, for the derivative engines of `tlqg-ad`.
     pub fn covariance_step_fn(&self) -> CovarianceStep<'_, M, S, NX, NU> {
-        CovarianceStep(self)
+        CovarianceStep(self, None)
+    }
+
+    /// [`Self::covariance_step_fn`] by [`Self::covariance_step_lifted`]:
+    /// the planner's first derivatives, for `f64` and first-order duals at
+    /// `taylor`'s point only.
+    pub fn covariance_step_lifted_fn<'a>(
+        &'a self,
+        taylor: &'a StageTaylor<NX, NU>,
+    ) -> CovarianceStep<'a, M, S, NX, NU> {
+        CovarianceStep(self, Some(taylor))
     }
 
     /// Packed `P+_t` and its Jacobian (`sym_len(NX) x stage_len`) with
@@ -462,7 +470,7 @@ impl<M: Dynamics<NX, NU>, S: Observation<NX>, const NX: usize, const NU: usize>
         jac: &mut nalgebra::DMatrix<f64>,
         ws: &mut JacobianWorkspace,
     ) {
-        jacobian(&CovarianceStep(self), w, value, jac, ws);
+        jacobian(&CovarianceStep(self, None), w, value, jac, ws);
     }
 
     /// The Hessian of `lambda . P+_t` (packed) with respect to the packed
@@ -595,10 +603,35 @@ impl StageLayout {
     }
 }
 
+/// The parts `(x_{t-1}, u_{t-1}, P+_{t-1}, x_t)` of a packed stage vector
+/// `w` (see [`StageLayout`]), `P+_{t-1}` unpacked to a symmetric matrix.
+///
+/// # Panics
+/// If `w` is shorter than a stage vector.
+#[allow(clippy::type_complexity)]
+pub fn split_stage<D: Scalar, const NX: usize, const NU: usize>(
+    w: &[D],
+) -> (
+    SVector<D, NX>,
+    SVector<D, NU>,
+    SMatrix<D, NX, NX>,
+    SVector<D, NX>,
+) {
+    let l = StageLayout { nx: NX, nu: NU };
+    (
+        SVector::from_fn(|i, _| w[l.x_prev() + i]),
+        SVector::from_fn(|i, _| w[l.u_prev() + i]),
+        unpack(&w[l.p_prev()..l.x_next()]),
+        SVector::from_fn(|i, _| w[l.x_next() + i]),
+    )
+}
+
 /// The covariance step as a [`VectorFunction`]; see
-/// [`BeliefModel::covariance_step_fn`].
+/// [`BeliefModel::covariance_step_fn`] and
+/// [`BeliefModel::covariance_step_lifted_fn`].
 pub struct CovarianceStep<'a, M, S, const NX: usize, const NU: usize>(
     &'a BeliefModel<M, S, NX, NU>,
+    Option<&'a StageTaylor<NX, NU>>,
 );
 
 impl<M: Dynamics<NX, NU>, S: Observation<NX>, const NX: usize, const NU: usize> VectorFunction
@@ -611,12 +644,11 @@ impl<M: Dynamics<NX, NU>, S: Observation<NX>, const NX: usize, const NU: usize> 
         sym_len(NX)
     }
     fn eval<D: Scalar>(&self, w: &[D], y: &mut [D]) {
-        let l = StageLayout { nx: NX, nu: NU };
-        let xp = SVector::<D, NX>::from_fn(|i, _| w[l.x_prev() + i]);
-        let u = SVector::<D, NU>::from_fn(|i, _| w[l.u_prev() + i]);
-        let p: SMatrix<D, NX, NX> = unpack(&w[l.p_prev()..l.x_next()]);
-        let xn = SVector::<D, NX>::from_fn(|i, _| w[l.x_next() + i]);
-        let (_, post) = self.0.covariance_step(&xp, &u, &p, &xn);
+        let (xp, u, p, xn) = split_stage::<D, NX, NU>(w);
+        let post = match self.1 {
+            Some(t) => self.0.covariance_step_lifted(t, &xp, &u, &p, &xn),
+            None => self.0.covariance_step(&xp, &u, &p, &xn).1,
+        };
         pack(&post, y);
     }
 }
@@ -682,10 +714,7 @@ fn stage_gradient<M, S, D, const NX: usize, const NU: usize>(
     D: Scalar,
 {
     let l = StageLayout { nx: NX, nu: NU };
-    let xp = SVector::<D, NX>::from_fn(|i, _| w[l.x_prev() + i]);
-    let u = SVector::<D, NU>::from_fn(|i, _| w[l.u_prev() + i]);
-    let p: SMatrix<D, NX, NX> = unpack(&w[l.p_prev()..l.x_next()]);
-    let xn = SVector::<D, NX>::from_fn(|i, _| w[l.x_next() + i]);
+    let (xp, u, p, xn) = split_stage::<D, NX, NU>(w);
     // <Lambda, P> = lambda . pack(P): off-diagonal weights split in two.
     let lam = SMatrix::<D, NX, NX>::from_fn(|i, j| {
         let v = lambda[crate::sym::sym_index(NX, i, j)];

@@ -9,12 +9,12 @@
 //! summary.ensure(1e-6).unwrap();
 //! ```
 
-use crate::belief::{BeliefModel, CovarianceGradient, StageLayout, StageTaylor};
+use crate::belief::{BeliefModel, CovarianceGradient};
 use crate::cost::Cost;
 use crate::dynamics::Dynamics;
 use crate::sensor::Observation;
 use crate::sym::{sym_len, unpack};
-use nalgebra::{DMatrix, SMatrix, SVector};
+use nalgebra::{DMatrix, SVector};
 use std::fmt;
 use tlqg_ad::{
     FdError, FdOptions, FdReport, HessianWorkspace, JacobianWorkspace, Scalar, VectorFunction,
@@ -315,12 +315,9 @@ where
     // lifted from `f64` (`covariance_step_lifted`), differentiated by
     // first-order duals, against the nested-dual Jacobian.
     let taylor = model.stage_taylor(w);
-    let lifted = LiftedStep {
-        model,
-        taylor: &taylor,
-    };
+    let lifted = model.covariance_step_lifted_fn(&taylor);
     let (mut lval, mut ljac) = (vec![0.0; m], DMatrix::zeros(m, n));
-    tlqg_ad::jacobian(
+    jacobian(
         &lifted,
         w,
         &mut lval,
@@ -340,35 +337,6 @@ where
     let fd = fd_jacobian(|x, y| g.eval::<f64>(x, y), w, n, opts);
     out.push("covariance step: Hessian (lifted)", &hess, &fd);
     out
-}
-
-/// [`BeliefModel::covariance_step_lifted`] as a function of the packed
-/// stage vector (at `taylor`'s point only).
-struct LiftedStep<'a, M, S, const NX: usize, const NU: usize> {
-    model: &'a BeliefModel<M, S, NX, NU>,
-    taylor: &'a StageTaylor<NX, NU>,
-}
-
-impl<M: Dynamics<NX, NU>, S: Observation<NX>, const NX: usize, const NU: usize> VectorFunction
-    for LiftedStep<'_, M, S, NX, NU>
-{
-    fn n_in(&self) -> usize {
-        StageLayout { nx: NX, nu: NU }.len()
-    }
-    fn n_out(&self) -> usize {
-        sym_len(NX)
-    }
-    fn eval<D: Scalar>(&self, w: &[D], y: &mut [D]) {
-        let l = StageLayout { nx: NX, nu: NU };
-        let xp = SVector::<D, NX>::from_fn(|i, _| w[l.x_prev() + i]);
-        let u = SVector::<D, NU>::from_fn(|i, _| w[l.u_prev() + i]);
-        let p: SMatrix<D, NX, NX> = unpack(&w[l.p_prev()..l.x_next()]);
-        let xn = SVector::<D, NX>::from_fn(|i, _| w[l.x_next() + i]);
-        let post = self
-            .model
-            .covariance_step_lifted(self.taylor, &xp, &u, &p, &xn);
-        crate::sym::pack(&post, y);
-    }
 }
 
 /// Checks a stage cost's gradient and Hessian at `[x_t; P+_t (packed); u_{t-1}]`.

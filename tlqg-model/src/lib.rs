@@ -44,7 +44,7 @@ pub mod sym;
 
 pub use belief::{
     BeliefModel, BeliefTrajectory, CovarianceGradient, CovarianceStep, Noise, StageLayout,
-    StageTaylor, Vjp, check_covariance,
+    StageTaylor, Vjp, check_covariance, split_stage,
 };
 pub use cost::{
     BuiltinCost, Circle, ControlEffort, Cost, CostSum, ObstacleBarrier, Term, TraceCost, total_cost,

@@ -60,7 +60,7 @@ impl Ldl {
             );
             mark[k] = k;
             let start = rcol.len();
-            for &i0 in &row_idx[col_ptr[k]..col_ptr[k + 1]] {
+            for &i0 in &row_idx[c0..c1] {
                 let mut i = i0;
                 if i >= k {
                     continue;

@@ -11,8 +11,8 @@ use crate::problem::{Problem, StageConstraints};
 use crate::qp::Cone;
 use nalgebra::{SMatrix, SVector};
 use tlqg_ad::VectorFunction;
-use tlqg_model::sym::{pack, sym_len, unpack};
-use tlqg_model::{Cost, Dynamics, Observation, Scalar, StageTaylor};
+use tlqg_model::sym::{sym_len, unpack};
+use tlqg_model::{Cost, Dynamics, Observation, Scalar, StageTaylor, split_stage};
 
 /// Where everything sits in the variable vector and the rows.
 #[derive(Clone, Debug)]
@@ -247,19 +247,15 @@ where
         NX + sym_len(NX)
     }
     fn eval<D: Scalar>(&self, w: &[D], y: &mut [D]) {
-        let m = sym_len(NX);
-        let xp = SVector::<D, NX>::from_fn(|i, _| w[i]);
-        let u = SVector::<D, NU>::from_fn(|i, _| w[NX + i]);
-        let p: SMatrix<D, NX, NX> = unpack(&w[NX + NU..NX + NU + m]);
-        let xn = SVector::<D, NX>::from_fn(|i, _| w[NX + NU + m + i]);
+        let (xp, u, _, _) = split_stage::<D, NX, NU>(w);
         let model = &self.p.model;
         let f = model.dynamics().step(&xp, &u);
         y[..NX].copy_from_slice(f.as_slice());
-        let post = match self.taylor {
-            Some(t) => model.covariance_step_lifted(t, &xp, &u, &p, &xn),
-            None => model.covariance_step(&xp, &u, &p, &xn).1,
+        let step = match self.taylor {
+            Some(t) => model.covariance_step_lifted_fn(t),
+            None => model.covariance_step_fn(),
         };
-        pack(&post, &mut y[NX..]);
+        step.eval(w, &mut y[NX..]);
     }
 }
 
