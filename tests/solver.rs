@@ -414,6 +414,40 @@ fn converges_across_noise_scales() {
     }
 }
 
+/// At three times the paper's noise the feedback trial steps crawl and no
+/// feedback attempt converges within the iteration limit; `solve`'s last
+/// round, open-loop trial steps, converges to a certified optimum.
+#[test]
+fn large_noise_converges_through_the_open_loop_retry() {
+    let problem = paper_car::problem(3.0, 40).unwrap();
+    let set = Settings::default();
+    let plain = solve_with(
+        &problem,
+        &set,
+        InitialGuess::Default,
+        &mut (),
+        &mut tlqg::solve::IpmBackend::default(),
+    )
+    .unwrap();
+    assert!(!plain.status.is_converged(), "{}", plain.status);
+    let plan = solve(&problem, &set).unwrap();
+    assert_eq!(plan.status, Status::Converged, "{}", plan.status);
+    let r = &plan.residuals;
+    assert!(r.primal_inf <= 1e-8, "{r:?}");
+    assert!(
+        r.dual_inf <= set.tol_dual && r.compl <= set.tol_compl,
+        "{r:?}"
+    );
+    assert!((rederive(&problem, &plan) - plan.objective).abs() < 1e-9);
+    // Measured: J = 10.8697929 (the best uncertified feedback plan had
+    // 10.8862).
+    assert!(
+        (plan.objective - 10.8697929).abs() < 1e-6,
+        "{}",
+        plan.objective
+    );
+}
+
 /// A zone across the straight path that the default guess cannot get
 /// around (radius 0.8 instead of 0.4): `solve` retries from detour guesses
 /// on either side and converges.

@@ -150,7 +150,9 @@ pub struct Multipliers<const NX: usize> {
 /// Where the solve spent its time (seconds).
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Timings {
-    /// Whole solve.
+    /// Whole solve, in seconds: with [`solve`](crate::solve)'s retries,
+    /// all attempts (the other timings are those of the attempt that gave
+    /// the plan).
     pub total: f64,
     /// Derivative evaluation and Hessian assembly.
     pub evaluation: f64,
@@ -167,7 +169,8 @@ pub struct Plan<const NX: usize, const NU: usize> {
     pub status: Status,
     /// Objective `J` at the returned iterate.
     pub objective: f64,
-    /// SQP iterations taken.
+    /// SQP iterations of the attempt that gave this plan (see
+    /// [`solve`](crate::solve) for its retries).
     pub iterations: usize,
     /// `x^p_0 .. x^p_K`.
     pub states: Vec<SVector<f64, NX>>,

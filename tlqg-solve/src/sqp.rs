@@ -51,9 +51,13 @@ pub enum InitialGuess<'a, const NX: usize, const NU: usize> {
 /// zones and a goal, it tries again, within the same wall-time limit, from
 /// two detour guesses (straight to the goal, bent around
 /// every zone in the way on one side, then on the other: the default guess
-/// cannot choose a side of a zone that lies across the straight path) and
-/// returns the best plan: converged before feasible before the rest, then
-/// the lowest objective. The subproblems go to [`IpmBackend`] (with Clarabel
+/// cannot choose a side of a zone that lies across the straight path). If
+/// none of these converges, it tries the default and the detour guesses
+/// once more with open-loop trial steps in the line search instead of the
+/// Riccati feedback ones (at large noise, where the feedback trials crawl,
+/// these often converge; they are the worse choice in general). It returns
+/// the best plan: converged before feasible before the rest, then the
+/// lowest objective. The subproblems go to [`IpmBackend`] (with Clarabel
 /// as its fallback); [`solve_observed`] takes any backend.
 pub fn solve<M, S, C, G, const NX: usize, const NU: usize>(
     problem: &Problem<M, S, C, G, NX, NU>,
@@ -93,37 +97,43 @@ where
     if first.status.is_converged() || matches!(first.status, Status::TimeLimit) {
         return Ok(first);
     }
-    let mut best: Option<Plan<NX, NU>> = None;
-    for side in [1.0, -1.0] {
-        // The retries share the wall-time limit with the first solve.
-        let Some(left) = settings.max_time.checked_sub(t0.elapsed()) else {
+    // Retries: the detour guesses, then, if none converges, the default
+    // and the detour guesses again with open-loop trial steps (where the
+    // feedback trials crawl, at large noise, those often converge). Each
+    // round keeps the best plan; all share the wall-time limit.
+    let detours: Vec<Vec<SVector<f64, NU>>> = [1.0, -1.0]
+        .into_iter()
+        .map_while(|side| detour_guess(problem, side))
+        .filter_map(|path| track(problem, &path))
+        .collect();
+    let mut best = first;
+    for feedback in [true, false] {
+        let mut guesses: Vec<InitialGuess<'_, NX, NU>> = Vec::new();
+        if !feedback {
+            guesses.push(InitialGuess::Default);
+        }
+        guesses.extend(detours.iter().map(|c| InitialGuess::Controls(c)));
+        for guess in guesses {
+            let Some(left) = settings.max_time.checked_sub(t0.elapsed()) else {
+                break;
+            };
+            let settings = &Settings {
+                max_time: left,
+                ..settings.clone()
+            };
+            let Ok(plan) = attempt(problem, settings, guess, observer, backend, feedback) else {
+                continue;
+            };
+            if rank(&plan, settings) > rank(&best, settings) {
+                best = plan;
+            }
+        }
+        if best.status.is_converged() {
             break;
-        };
-        let settings = &Settings {
-            max_time: left,
-            ..settings.clone()
-        };
-        let Some(path) = detour_guess(problem, side) else {
-            break;
-        };
-        let Some(controls) = track(problem, &path) else {
-            continue;
-        };
-        let Ok(plan) = solve_with(
-            problem,
-            settings,
-            InitialGuess::Controls(&controls),
-            observer,
-            backend,
-        ) else {
-            continue;
-        };
-        let to_beat = best.as_ref().unwrap_or(&first);
-        if rank(&plan, settings) > rank(to_beat, settings) {
-            best = Some(plan);
         }
     }
-    Ok(best.unwrap_or(first))
+    best.timings.total = t0.elapsed().as_secs_f64();
+    Ok(best)
 }
 
 /// Orders plans: converged before feasible before the rest, then by
@@ -236,8 +246,28 @@ where
     C: Cost<NX, NU>,
     G: StageConstraints<NX, NU>,
 {
+    attempt(problem, settings, guess, observer, backend, true)
+}
+
+/// [`solve_with`], with the line search's trial controls following the
+/// Riccati feedback gains or (`feedback = false`) moving open loop.
+fn attempt<M, S, C, G, const NX: usize, const NU: usize>(
+    problem: &Problem<M, S, C, G, NX, NU>,
+    settings: &Settings,
+    guess: InitialGuess<'_, NX, NU>,
+    observer: &mut dyn Observer,
+    backend: &mut dyn ConicBackend,
+    feedback: bool,
+) -> Result<Plan<NX, NU>, SolveError>
+where
+    M: Dynamics<NX, NU>,
+    S: Observation<NX>,
+    C: Cost<NX, NU>,
+    G: StageConstraints<NX, NU>,
+{
     settings.validate()?;
     let mut sqp = Sqp::new(problem, settings, guess)?;
+    sqp.feedback_trials = feedback;
     Ok(sqp.run(observer, backend))
 }
 
@@ -315,6 +345,9 @@ pub(crate) struct Sqp<'a, M, S, C, G, const NX: usize, const NU: usize> {
 
     /// Feedback gains `du = -K ds` of the last convexification sweep.
     pub(crate) gains: Vec<DMatrix<f64>>,
+    /// Whether the line search's trial controls follow the gains (the
+    /// default) or move open loop.
+    pub(crate) feedback_trials: bool,
     pub(crate) a_sym: SymbolicSparseColMat<usize>,
     pub(crate) a_ord: faer::sparse::Argsort<usize>,
     pub(crate) p_sym: SymbolicSparseColMat<usize>,
@@ -514,6 +547,7 @@ where
             reg: set.regularization,
             mu: 0.0,
             gains: vec![DMatrix::zeros(NU, NX + sym_len(NX)); lay.k],
+            feedback_trials: true,
             gaps: 0.0,
             skip_aug: Vec::new(),
             radius: set.trust_region_init,
@@ -1907,7 +1941,7 @@ where
             let kg = &self.gains[t - 1];
             let mut u = cur.u[t - 1];
             for i in 0..NU {
-                let fb: f64 = if t >= 2 {
+                let fb: f64 = if self.feedback_trials && t >= 2 {
                     (0..NX + m).map(|j| kg[(i, j)] * ds[j]).sum()
                 } else {
                     0.0
