@@ -440,7 +440,7 @@ fn large_noise_converges_through_the_open_loop_retry() {
     );
     assert!((rederive(&problem, &plan) - plan.objective).abs() < 1e-9);
     // Measured: J = 10.8697929 (the best uncertified feedback plan had
-    // 10.8862).
+    // 10.8862), reached in 176 or 186 iterations depending on rounding.
     assert!(
         (plan.objective - 10.8697929).abs() < 1e-6,
         "{}",

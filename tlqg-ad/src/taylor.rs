@@ -14,11 +14,11 @@
 
 use crate::{BlockFn, Scalar};
 use nalgebra::{Const, SMatrix, SVector, U1};
-use num_dual::{DualSVec, HyperDualVec};
+use num_dual::{DualSVec, HyperDualVec, HyperHyperDual64};
 
 /// A hyper-dual over a dual: second derivatives in `(M, N)` directions
 /// whose entries carry `K` further directions (third order).
-type Third<const M: usize, const N: usize, const K: usize> =
+pub type Third<const M: usize, const N: usize, const K: usize> =
     HyperDualVec<DualSVec<f64, K>, Const<M>, Const<N>>;
 
 /// Value, gradient, Hessian and third derivatives of a scalar function at
@@ -54,8 +54,70 @@ pub fn scalar_taylor2<const N: usize>(
     (y.re, grad, hess)
 }
 
-/// [`ScalarTaylor`] of `g` at `x`, in one pass (a hyper-dual over a dual).
+/// [`ScalarTaylor`] of `g` at `x`: one hyper-hyper-dual pass (three
+/// seeded directions, eight `f64` lanes) per index triple `i <= j <= k`,
+/// `(N + 2)(N + 1)N / 6` passes in all; each gives `d^3 g / dx_i dx_j dx_k`
+/// with the lower derivatives along the way. Flat `f64` lanes make this
+/// several times cheaper than [`scalar_taylor3_nested`]'s single pass,
+/// whose hyper-dual over a dual carries `(1 + N)^3` lanes through
+/// optional derivative parts; the two agree to rounding.
 pub fn scalar_taylor3<const N: usize>(
+    g: impl Fn(&SVector<HyperHyperDual64, N>) -> HyperHyperDual64,
+    x: &SVector<f64, N>,
+) -> ScalarTaylor<N> {
+    let mut out = ScalarTaylor {
+        value: 0.0,
+        grad: SVector::zeros(),
+        hess: SMatrix::zeros(),
+        third: [SMatrix::<f64, N, N>::zeros(); N],
+    };
+    if N == 0 {
+        out.value = g(&SVector::from_fn(|_, _| HyperHyperDual64::from_re(0.0))).re;
+        return out;
+    }
+    let mut xd = x.map(HyperHyperDual64::from_re);
+    for i in 0..N {
+        for j in i..N {
+            for k in j..N {
+                xd[i].eps1 = 1.0;
+                xd[j].eps2 = 1.0;
+                xd[k].eps3 = 1.0;
+                let y = g(&xd);
+                xd[i].eps1 = 0.0;
+                xd[j].eps2 = 0.0;
+                xd[k].eps3 = 0.0;
+                if i == 0 && j == 0 && k == 0 {
+                    out.value = y.re;
+                }
+                // Every derivative below is met in some triple; each one
+                // is taken from the first triple that gives it.
+                if j == i && k == i {
+                    out.grad[i] = y.eps1;
+                }
+                if k == j {
+                    out.hess[(i, j)] = y.eps1eps2;
+                    out.hess[(j, i)] = y.eps1eps2;
+                }
+                let t = y.eps1eps2eps3;
+                for (a, b, c) in [
+                    (i, j, k),
+                    (i, k, j),
+                    (j, i, k),
+                    (j, k, i),
+                    (k, i, j),
+                    (k, j, i),
+                ] {
+                    out.third[c][(a, b)] = t;
+                }
+            }
+        }
+    }
+    out
+}
+
+/// [`ScalarTaylor`] of `g` at `x`, in one pass of a hyper-dual over a
+/// dual: the reference [`scalar_taylor3`] is checked against.
+pub fn scalar_taylor3_nested<const N: usize>(
     g: impl Fn(&SVector<Third<N, N, N>, N>) -> Third<N, N, N>,
     x: &SVector<f64, N>,
 ) -> ScalarTaylor<N> {
@@ -266,6 +328,13 @@ mod tests {
     fn scalar_taylor_matches_differences_of_lower_orders() {
         let x = Vector3::new(0.4, -0.7, 0.3);
         let t = scalar_taylor3(g, &x);
+        let nested = scalar_taylor3_nested(g, &x);
+        assert!((t.value - nested.value).abs() < 1e-15);
+        assert!((t.grad - nested.grad).amax() < 1e-14);
+        assert!((t.hess - nested.hess).amax() < 1e-14);
+        for k in 0..3 {
+            assert!((t.third[k] - nested.third[k]).amax() < 1e-13, "third[{k}]");
+        }
         let (v, gr, h) = scalar_taylor2(g, &x);
         assert!((t.value - g(&x)).abs() < 1e-15);
         assert!((t.value - v).abs() < 1e-15);
