@@ -74,8 +74,8 @@ pub use second::{
     Dual2, HessianWorkspace, Hyper, ScalarFunction, hessian, hessian_weighted, second_derivatives,
 };
 pub use taylor::{
-    JacobianTaylor, ScalarTaylor, Third, jacobian_taylor, lanes, lift_first, scalar_taylor2,
-    scalar_taylor3, scalar_taylor3_nested,
+    JacobianTaylor, ScalarTaylor, Third, jacobian_taylor, jacobian_taylor_nested, lanes,
+    lift_first, scalar_taylor2, scalar_taylor3, scalar_taylor3_nested,
 };
 
 /// The scalar types model code is generic over: `f64` and every dual number

@@ -167,10 +167,112 @@ pub struct JacobianTaylor<const N1: usize, const N2: usize, const M: usize> {
     pub dbb: [[SMatrix<f64, M, N1>; N2]; N2],
 }
 
+/// [`JacobianTaylor`] of `f` at `(a, b)`: one hyper-hyper-dual pass (eight
+/// flat `f64` lanes per entry) per index triple, `(a_p, a_q, a_r)` with
+/// `p <= q <= r`, `(a_p, a_q, b_l)` with `p <= q` and `(a_p, b_k, b_l)`
+/// with `k <= l`, each giving one third derivative of every output and
+/// the lower ones along the way; the others follow by symmetry. Several
+/// times cheaper than [`jacobian_taylor_nested`]'s three passes of a
+/// hyper-dual over a dual; the two agree to rounding.
+pub fn jacobian_taylor<const N1: usize, const N2: usize, const M: usize>(
+    f: &impl BlockFn<N1, N2, M>,
+    a: &SVector<f64, N1>,
+    b: &SVector<f64, N2>,
+) -> JacobianTaylor<N1, N2, M> {
+    let zm = SMatrix::<f64, M, N1>::zeros();
+    let mut out = JacobianTaylor {
+        jac: zm,
+        da: [zm; N1],
+        db: [zm; N2],
+        daa: [[zm; N1]; N1],
+        dab: [[zm; N2]; N1],
+        dbb: [[zm; N2]; N2],
+    };
+    let mut ad = a.map(HyperHyperDual64::from_re);
+    let mut bd = b.map(HyperHyperDual64::from_re);
+    // (a_p, a_q, a_r): jac, da, daa.
+    for p in 0..N1 {
+        for q in p..N1 {
+            for r in q..N1 {
+                ad[p].eps1 = 1.0;
+                ad[q].eps2 = 1.0;
+                ad[r].eps3 = 1.0;
+                let y = f.eval(&ad, &bd);
+                ad[p].eps1 = 0.0;
+                ad[q].eps2 = 0.0;
+                ad[r].eps3 = 0.0;
+                for i in 0..M {
+                    if q == p && r == p {
+                        out.jac[(i, p)] = y[i].eps1;
+                    }
+                    if r == q {
+                        out.da[q][(i, p)] = y[i].eps1eps2;
+                        out.da[p][(i, q)] = y[i].eps1eps2;
+                    }
+                    let t = y[i].eps1eps2eps3;
+                    for (j, k, l) in [
+                        (p, q, r),
+                        (p, r, q),
+                        (q, p, r),
+                        (q, r, p),
+                        (r, p, q),
+                        (r, q, p),
+                    ] {
+                        out.daa[k][l][(i, j)] = t;
+                    }
+                }
+            }
+        }
+    }
+    // (a_p, a_q, b_l): db, dab.
+    for p in 0..N1 {
+        for q in p..N1 {
+            for l in 0..N2 {
+                ad[p].eps1 = 1.0;
+                ad[q].eps2 = 1.0;
+                bd[l].eps3 = 1.0;
+                let y = f.eval(&ad, &bd);
+                ad[p].eps1 = 0.0;
+                ad[q].eps2 = 0.0;
+                bd[l].eps3 = 0.0;
+                for i in 0..M {
+                    if q == p {
+                        out.db[l][(i, p)] = y[i].eps1eps3;
+                    }
+                    let t = y[i].eps1eps2eps3;
+                    out.dab[q][l][(i, p)] = t;
+                    out.dab[p][l][(i, q)] = t;
+                }
+            }
+        }
+    }
+    // (a_p, b_k, b_l): dbb.
+    for p in 0..N1 {
+        for k in 0..N2 {
+            for l in k..N2 {
+                ad[p].eps1 = 1.0;
+                bd[k].eps2 = 1.0;
+                bd[l].eps3 = 1.0;
+                let y = f.eval(&ad, &bd);
+                ad[p].eps1 = 0.0;
+                bd[k].eps2 = 0.0;
+                bd[l].eps3 = 0.0;
+                for i in 0..M {
+                    let t = y[i].eps1eps2eps3;
+                    out.dbb[k][l][(i, p)] = t;
+                    out.dbb[l][k][(i, p)] = t;
+                }
+            }
+        }
+    }
+    out
+}
+
 /// [`JacobianTaylor`] of `f` at `(a, b)`: three passes of a hyper-dual over
 /// a dual (third derivatives in `(a, a, a)`, `(a, a, b)` and `(b, a, b)`;
-/// the others follow by symmetry).
-pub fn jacobian_taylor<const N1: usize, const N2: usize, const M: usize>(
+/// the others follow by symmetry). The reference [`jacobian_taylor`] is
+/// checked against.
+pub fn jacobian_taylor_nested<const N1: usize, const N2: usize, const M: usize>(
     f: &impl BlockFn<N1, N2, M>,
     a: &SVector<f64, N1>,
     b: &SVector<f64, N2>,
@@ -355,6 +457,24 @@ mod tests {
         let a = Vector3::new(0.4, -0.7, 0.3);
         let b = Vector2::new(1.1, -0.5);
         let t = jacobian_taylor(&F, &a, &b);
+        let nested = jacobian_taylor_nested(&F, &a, &b);
+        let close = |x: &SMatrix<f64, 3, 3>, y: &SMatrix<f64, 3, 3>| (x - y).amax() < 1e-13;
+        assert!(close(&t.jac, &nested.jac));
+        for k in 0..3 {
+            assert!(close(&t.da[k], &nested.da[k]), "da[{k}]");
+            for l in 0..3 {
+                assert!(close(&t.daa[k][l], &nested.daa[k][l]), "daa[{k}][{l}]");
+            }
+            for l in 0..2 {
+                assert!(close(&t.dab[k][l], &nested.dab[k][l]), "dab[{k}][{l}]");
+            }
+        }
+        for k in 0..2 {
+            assert!(close(&t.db[k], &nested.db[k]), "db[{k}]");
+            for l in 0..2 {
+                assert!(close(&t.dbb[k][l], &nested.dbb[k][l]), "dbb[{k}][{l}]");
+            }
+        }
         let jac = |y: &[f64]| {
             crate::jacobian2_nested(
                 &F,
