@@ -86,7 +86,12 @@ fn main() {
             "iterations": p.iterations,
             "objective": p.objective,
             "solve_time_s": p.timings.total,
-            "time_per_iteration_s": p.timings.total / p.iterations.max(1) as f64,
+            // The attempt that gave the plan (`timings.total` covers retries).
+            "time_per_iteration_s": p
+                .history
+                .last()
+                .map_or(p.timings.total, |r| r.time_s)
+                / p.iterations.max(1) as f64,
             "evaluation_s": p.timings.evaluation,
             "subproblem_s": p.timings.subproblem,
             "peak_rss_kb": peak_rss_kb(),

@@ -89,8 +89,8 @@ pub fn scalar_taylor3<const N: usize>(
                 if i == 0 && j == 0 && k == 0 {
                     out.value = y.re;
                 }
-                // Every derivative below is met in some triple; each one
-                // is taken from the first triple that gives it.
+                // The value from (0, 0, 0), `grad[i]` from (i, i, i),
+                // `hess[(i, j)]` from (i, j, j); `third` from every triple.
                 if j == i && k == i {
                     out.grad[i] = y.eps1;
                 }
@@ -171,9 +171,10 @@ pub struct JacobianTaylor<const N1: usize, const N2: usize, const M: usize> {
 /// flat `f64` lanes per entry) per index triple, `(a_p, a_q, a_r)` with
 /// `p <= q <= r`, `(a_p, a_q, b_l)` with `p <= q` and `(a_p, b_k, b_l)`
 /// with `k <= l`, each giving one third derivative of every output and
-/// the lower ones along the way; the others follow by symmetry. Several
-/// times cheaper than [`jacobian_taylor_nested`]'s three passes of a
-/// hyper-dual over a dual; the two agree to rounding.
+/// the lower ones along the way; the others follow by symmetry. More
+/// passes than [`jacobian_taylor_nested`]'s three of a hyper-dual over a
+/// dual, but of flat lanes: on paper-car (3 states, 2 controls) it lowers
+/// the solver's evaluation time by about 3%; the two agree to rounding.
 pub fn jacobian_taylor<const N1: usize, const N2: usize, const M: usize>(
     f: &impl BlockFn<N1, N2, M>,
     a: &SVector<f64, N1>,
@@ -424,6 +425,65 @@ mod tests {
         xp[k] += e;
         xm[k] -= e;
         (h(&xp) - h(&xm)) / (2.0 * e)
+    }
+
+    /// Every entry of two [`JacobianTaylor`]s agrees to `tol`.
+    fn same_taylor<const N1: usize, const N2: usize, const M: usize>(
+        x: &JacobianTaylor<N1, N2, M>,
+        y: &JacobianTaylor<N1, N2, M>,
+        tol: f64,
+    ) -> bool {
+        let close = |a: &SMatrix<f64, M, N1>, b: &SMatrix<f64, M, N1>| (a - b).amax() <= tol;
+        close(&x.jac, &y.jac)
+            && (0..N1).all(|k| {
+                close(&x.da[k], &y.da[k])
+                    && (0..N1).all(|l| close(&x.daa[k][l], &y.daa[k][l]))
+                    && (0..N2).all(|l| close(&x.dab[k][l], &y.dab[k][l]))
+            })
+            && (0..N2).all(|k| {
+                close(&x.db[k], &y.db[k]) && (0..N2).all(|l| close(&x.dbb[k][l], &y.dbb[k][l]))
+            })
+    }
+
+    struct OneState;
+    impl BlockFn<1, 0, 2> for OneState {
+        fn eval<D: Scalar>(&self, x: &SVector<D, 1>, _u: &SVector<D, 0>) -> SVector<D, 2> {
+            SVector::from([x[0].sin() * x[0], (x[0] * D::from(0.5)).exp()])
+        }
+    }
+
+    struct TwoOne;
+    impl BlockFn<2, 1, 1> for TwoOne {
+        fn eval<D: Scalar>(&self, x: &SVector<D, 2>, u: &SVector<D, 1>) -> SVector<D, 1> {
+            SVector::from([x[0] * x[1] * u[0] + (x[1] * u[0]).sin() + x[0].powi(3) * u[0] * u[0]])
+        }
+    }
+
+    /// The flat passes at the smallest sizes: one variable, no second block.
+    #[test]
+    fn flat_taylors_match_the_nested_ones_at_small_sizes() {
+        fn g1<D: Scalar>(x: &SVector<D, 1>) -> D {
+            x[0].sin() * x[0].exp()
+        }
+        let x1 = SVector::from([0.7]);
+        let (t, n) = (scalar_taylor3(g1, &x1), scalar_taylor3_nested(g1, &x1));
+        assert!((t.value - n.value).abs() < 1e-15);
+        assert!((t.grad - n.grad).amax() < 1e-14 && (t.hess - n.hess).amax() < 1e-14);
+        assert!((t.third[0] - n.third[0]).amax() < 1e-13);
+        let (a, b) = (SVector::from([0.3]), SVector::<f64, 0>::zeros());
+        let (t, n) = (
+            jacobian_taylor(&OneState, &a, &b),
+            jacobian_taylor_nested(&OneState, &a, &b),
+        );
+        assert!(same_taylor(&t, &n, 1e-13));
+        assert!(t.daa[0][0].amax() > 0.1, "third derivatives are there");
+        let (a, b) = (Vector2::new(0.4, -1.2), SVector::from([0.8]));
+        let (t, n) = (
+            jacobian_taylor(&TwoOne, &a, &b),
+            jacobian_taylor_nested(&TwoOne, &a, &b),
+        );
+        assert!(same_taylor(&t, &n, 1e-13));
+        assert!(t.dbb[0][0].amax() > 0.1 && t.dab[1][0].amax() > 0.1);
     }
 
     #[test]

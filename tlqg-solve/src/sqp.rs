@@ -52,12 +52,14 @@ pub enum InitialGuess<'a, const NX: usize, const NU: usize> {
 /// two detour guesses (straight to the goal, bent around
 /// every zone in the way on one side, then on the other: the default guess
 /// cannot choose a side of a zone that lies across the straight path). If
-/// none of these converges, it tries the default and the detour guesses
-/// once more with open-loop trial steps in the line search instead of the
-/// Riccati feedback ones (at large noise, where the feedback trials crawl,
-/// these often converge; they are the worse choice in general). It returns
-/// the best plan: converged before feasible before the rest, then the
-/// lowest objective. The subproblems go to [`IpmBackend`] (with Clarabel
+/// none of these converges, for every problem (with zones or without), it
+/// tries the default and the detour guesses once more with open-loop trial
+/// steps in the line search instead of the Riccati feedback ones (at large
+/// noise, where the feedback trials crawl, these often converge; they are
+/// the worse choice in general): up to six attempts, all within
+/// `settings.max_time`. It returns the best plan: converged, then
+/// feasible (both by the lowest objective), then the rest (by the
+/// smallest constraint violation). The subproblems go to [`IpmBackend`] (with Clarabel
 /// as its fallback); [`solve_observed`] takes any backend.
 pub fn solve<M, S, C, G, const NX: usize, const NU: usize>(
     problem: &Problem<M, S, C, G, NX, NU>,
@@ -78,8 +80,9 @@ where
     solve_observed(problem, settings, obs, &mut IpmBackend::default())
 }
 
-/// [`solve`] (the default guess, then the detour retries) reporting to
-/// `observer`, with the conic subproblems solved by `backend`.
+/// [`solve`] (the default guess, then the detour retries, then the
+/// open-loop round) reporting to `observer`, with the conic subproblems
+/// solved by `backend`.
 pub fn solve_observed<M, S, C, G, const NX: usize, const NU: usize>(
     problem: &Problem<M, S, C, G, NX, NU>,
     settings: &Settings,
@@ -136,8 +139,9 @@ where
     Ok(best)
 }
 
-/// Orders plans: converged before feasible before the rest, then by
-/// objective (lower first).
+/// Orders plans: converged before feasible before the rest; converged and
+/// feasible plans by objective, the rest by constraint violation (lower
+/// first).
 fn rank<const NX: usize, const NU: usize>(plan: &Plan<NX, NU>, settings: &Settings) -> (u8, f64) {
     let class = if plan.status.is_converged() {
         2
@@ -146,7 +150,12 @@ fn rank<const NX: usize, const NU: usize>(plan: &Plan<NX, NU>, settings: &Settin
     } else {
         0
     };
-    (class, -plan.objective)
+    let key = if class == 0 {
+        plan.residuals.primal_inf
+    } else {
+        plan.objective
+    };
+    (class, -key)
 }
 
 /// Controls that make the model follow `path` (time-varying LQR around the
@@ -1909,10 +1918,9 @@ where
         self.history.push(rec);
     }
 
-    /// The iterate `x + alpha dx`, `u + alpha du` with covariances rolled
-    /// out, or `None` if the model is not finite there.
     /// The trial iterate for step length `alpha`: a nonlinear rollout with
-    /// the sweep's feedback, `u' = u + alpha du - K (s' - s - alpha ds)`,
+    /// the sweep's feedback, `u' = u + alpha du - K (s' - s - alpha ds)`
+    /// (`u' = u + alpha du` when `feedback_trials` is off),
     /// `x'_t = f(x'_{t-1}, u'_{t-1}) - (1 - alpha) gap_t`, covariances by
     /// the recursion. It closes the dynamics gaps exactly (no Maratos
     /// effect from the dynamics) and agrees with the linear step to first
