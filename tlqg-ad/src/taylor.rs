@@ -167,6 +167,54 @@ pub struct JacobianTaylor<const N1: usize, const N2: usize, const M: usize> {
     pub dbb: [[SMatrix<f64, M, N1>; N2]; N2],
 }
 
+impl<const N1: usize, const N2: usize, const M: usize> JacobianTaylor<N1, N2, M> {
+    /// Every entry zero.
+    fn zeros() -> Self {
+        let zm = SMatrix::<f64, M, N1>::zeros();
+        Self {
+            jac: zm,
+            da: [zm; N1],
+            db: [zm; N2],
+            daa: [[zm; N1]; N1],
+            dab: [[zm; N2]; N1],
+            dbb: [[zm; N2]; N2],
+        }
+    }
+}
+
+/// Which argument block of a [`BlockFn`] a seed is in.
+#[derive(Clone, Copy, PartialEq)]
+enum Block {
+    A,
+    B,
+}
+use Block::{A, B};
+
+/// `f(a, b)` with `eps1`, `eps2`, `eps3` seeded on the three given inputs
+/// (each `(block, index)`); the seeds are cleared again afterwards.
+fn seeded<const N1: usize, const N2: usize, const M: usize>(
+    f: &impl BlockFn<N1, N2, M>,
+    ad: &mut SVector<HyperHyperDual64, N1>,
+    bd: &mut SVector<HyperHyperDual64, N2>,
+    seeds: [(Block, usize); 3],
+) -> SVector<HyperHyperDual64, M> {
+    let set =
+        |v: f64, ad: &mut SVector<HyperHyperDual64, N1>, bd: &mut SVector<HyperHyperDual64, N2>| {
+            for (lane, &(blk, i)) in seeds.iter().enumerate() {
+                let x = if blk == A { &mut ad[i] } else { &mut bd[i] };
+                match lane {
+                    0 => x.eps1 = v,
+                    1 => x.eps2 = v,
+                    _ => x.eps3 = v,
+                }
+            }
+        };
+    set(1.0, ad, bd);
+    let y = f.eval(ad, bd);
+    set(0.0, ad, bd);
+    y
+}
+
 /// [`JacobianTaylor`] of `f` at `(a, b)`: one hyper-hyper-dual pass (eight
 /// flat `f64` lanes per entry) per index triple, `(a_p, a_q, a_r)` with
 /// `p <= q <= r`, `(a_p, a_q, b_l)` with `p <= q` and `(a_p, b_k, b_l)`
@@ -180,28 +228,14 @@ pub fn jacobian_taylor<const N1: usize, const N2: usize, const M: usize>(
     a: &SVector<f64, N1>,
     b: &SVector<f64, N2>,
 ) -> JacobianTaylor<N1, N2, M> {
-    let zm = SMatrix::<f64, M, N1>::zeros();
-    let mut out = JacobianTaylor {
-        jac: zm,
-        da: [zm; N1],
-        db: [zm; N2],
-        daa: [[zm; N1]; N1],
-        dab: [[zm; N2]; N1],
-        dbb: [[zm; N2]; N2],
-    };
+    let mut out = JacobianTaylor::zeros();
     let mut ad = a.map(HyperHyperDual64::from_re);
     let mut bd = b.map(HyperHyperDual64::from_re);
     // (a_p, a_q, a_r): jac, da, daa.
     for p in 0..N1 {
         for q in p..N1 {
             for r in q..N1 {
-                ad[p].eps1 = 1.0;
-                ad[q].eps2 = 1.0;
-                ad[r].eps3 = 1.0;
-                let y = f.eval(&ad, &bd);
-                ad[p].eps1 = 0.0;
-                ad[q].eps2 = 0.0;
-                ad[r].eps3 = 0.0;
+                let y = seeded(f, &mut ad, &mut bd, [(A, p), (A, q), (A, r)]);
                 for i in 0..M {
                     if q == p && r == p {
                         out.jac[(i, p)] = y[i].eps1;
@@ -229,13 +263,7 @@ pub fn jacobian_taylor<const N1: usize, const N2: usize, const M: usize>(
     for p in 0..N1 {
         for q in p..N1 {
             for l in 0..N2 {
-                ad[p].eps1 = 1.0;
-                ad[q].eps2 = 1.0;
-                bd[l].eps3 = 1.0;
-                let y = f.eval(&ad, &bd);
-                ad[p].eps1 = 0.0;
-                ad[q].eps2 = 0.0;
-                bd[l].eps3 = 0.0;
+                let y = seeded(f, &mut ad, &mut bd, [(A, p), (A, q), (B, l)]);
                 for i in 0..M {
                     if q == p {
                         out.db[l][(i, p)] = y[i].eps1eps3;
@@ -251,13 +279,7 @@ pub fn jacobian_taylor<const N1: usize, const N2: usize, const M: usize>(
     for p in 0..N1 {
         for k in 0..N2 {
             for l in k..N2 {
-                ad[p].eps1 = 1.0;
-                bd[k].eps2 = 1.0;
-                bd[l].eps3 = 1.0;
-                let y = f.eval(&ad, &bd);
-                ad[p].eps1 = 0.0;
-                bd[k].eps2 = 0.0;
-                bd[l].eps3 = 0.0;
+                let y = seeded(f, &mut ad, &mut bd, [(A, p), (B, k), (B, l)]);
                 for i in 0..M {
                     let t = y[i].eps1eps2eps3;
                     out.dbb[k][l][(i, p)] = t;
@@ -278,15 +300,7 @@ pub fn jacobian_taylor_nested<const N1: usize, const N2: usize, const M: usize>(
     a: &SVector<f64, N1>,
     b: &SVector<f64, N2>,
 ) -> JacobianTaylor<N1, N2, M> {
-    let zm = SMatrix::<f64, M, N1>::zeros();
-    let mut out = JacobianTaylor {
-        jac: zm,
-        da: [zm; N1],
-        db: [zm; N2],
-        daa: [[zm; N1]; N1],
-        dab: [[zm; N2]; N1],
-        dbb: [[zm; N2]; N2],
-    };
+    let mut out = JacobianTaylor::zeros();
     // (a, a, a): eps1 over a (k), eps2 over a (j), inner over a (l).
     {
         let ad = SVector::from_fn(|i, _| {
