@@ -142,7 +142,10 @@ where
 /// Orders plans: converged before feasible before the rest; converged and
 /// feasible plans by objective, the rest by constraint violation (lower
 /// first).
-fn rank<const NX: usize, const NU: usize>(plan: &Plan<NX, NU>, settings: &Settings) -> (u8, f64) {
+pub(crate) fn rank<const NX: usize, const NU: usize>(
+    plan: &Plan<NX, NU>,
+    settings: &Settings,
+) -> (u8, f64) {
     let class = if plan.status.is_converged() {
         2
     } else if plan.residuals.primal_inf <= settings.tol_primal {

@@ -330,3 +330,52 @@ fn convexification_is_exact_on_the_linearised_dynamics() {
     assert!((models[0] - models[1]).abs() < 1e-9 * scale, "{models:?}");
     assert!((models[0] - models[2]).abs() < 1e-9 * scale, "{models:?}");
 }
+
+/// `solve` keeps the best of its attempts: converged before feasible before
+/// the rest; converged and feasible plans by the lower objective, the rest
+/// by the smaller violation (a lower objective must not hide a worse
+/// violation).
+#[test]
+fn attempts_rank_by_certificate_then_objective_or_violation() {
+    use super::plan::Status;
+    use super::sqp::rank;
+    let p = problem(10);
+    let set = Settings::default();
+    let base = super::sqp::solve_with(
+        &p,
+        &set,
+        InitialGuess::Default,
+        &mut (),
+        &mut super::qp::ClarabelBackend::default(),
+    )
+    .unwrap();
+    let with = |status: Status, objective: f64, primal_inf: f64| {
+        let mut q = base.clone();
+        q.status = status;
+        q.objective = objective;
+        q.residuals.primal_inf = primal_inf;
+        q
+    };
+    let converged = with(Status::Converged, 3.0, 0.0);
+    let feasible_low = with(Status::IterationLimit, 1.0, 0.0);
+    let feasible_high = with(Status::IterationLimit, 2.0, 0.0);
+    let infeasible_low_j = with(Status::IterationLimit, 0.5, 1e-2);
+    let infeasible_small_viol = with(Status::IterationLimit, 5.0, 1e-4);
+    let order = [
+        &converged,
+        &feasible_low,
+        &feasible_high,
+        &infeasible_small_viol,
+        &infeasible_low_j,
+    ];
+    for w in order.windows(2) {
+        assert!(
+            rank(w[0], &set) > rank(w[1], &set),
+            "{:?} should beat {:?}",
+            (&w[0].status, w[0].objective, w[0].residuals.primal_inf),
+            (&w[1].status, w[1].objective, w[1].residuals.primal_inf)
+        );
+    }
+    let converged_low = with(Status::Converged, 1.0, 0.0);
+    assert!(rank(&converged_low, &set) > rank(&converged, &set));
+}
