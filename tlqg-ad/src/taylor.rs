@@ -473,6 +473,36 @@ mod tests {
         }
     }
 
+    /// Flat and nested Taylors agree at random points (relative to the
+    /// entries' size).
+    #[test]
+    fn flat_taylors_match_the_nested_ones_at_random_points() {
+        use proptest::prelude::*;
+        use proptest::test_runner::{Config, RngSeed};
+        let config = Config {
+            cases: 64,
+            rng_seed: RngSeed::Fixed(0x7a_31),
+            failure_persistence: None,
+            ..Config::default()
+        };
+        let rel = |x: f64, y: f64| (x - y).abs() <= 1e-12 * (1.0 + x.abs().max(y.abs()));
+        proptest!(config, |(v in proptest::collection::vec(-2.0f64..2.0, 8))| {
+            let x = Vector3::new(v[0], v[1], v[2]);
+            let (t, n) = (scalar_taylor3(g, &x), scalar_taylor3_nested(g, &x));
+            prop_assert!(rel(t.value, n.value));
+            prop_assert!(t.grad.iter().zip(n.grad.iter()).all(|(a, b)| rel(*a, *b)));
+            prop_assert!(t.hess.iter().zip(n.hess.iter()).all(|(a, b)| rel(*a, *b)));
+            for k in 0..3 {
+                prop_assert!(t.third[k].iter().zip(n.third[k].iter()).all(|(a, b)| rel(*a, *b)));
+            }
+            let (a, b) = (Vector3::new(v[3], v[4], v[5]), Vector2::new(v[6], v[7]));
+            let (t, n) = (jacobian_taylor(&F, &a, &b), jacobian_taylor_nested(&F, &a, &b));
+            let scale = 1.0 + n.daa.iter().flatten().chain(n.dbb.iter().flatten())
+                .chain(n.dab.iter().flatten()).map(|m| m.amax()).fold(0.0, f64::max);
+            prop_assert!(same_taylor(&t, &n, 1e-12 * scale));
+        });
+    }
+
     /// The flat passes at the smallest sizes: one variable, no second block.
     #[test]
     fn flat_taylors_match_the_nested_ones_at_small_sizes() {
