@@ -54,6 +54,28 @@ pub fn scalar_taylor2<const N: usize>(
     (y.re, grad, hess)
 }
 
+/// Sets seed direction `lane` (0, 1, 2: `eps1`, `eps2`, `eps3`) of `x` to `v`.
+fn set_lane(x: &mut HyperHyperDual64, lane: usize, v: f64) {
+    match lane {
+        0 => x.eps1 = v,
+        1 => x.eps2 = v,
+        _ => x.eps3 = v,
+    }
+}
+
+/// The six orderings of an index triple (a third derivative's symmetric
+/// copies).
+fn orderings(i: usize, j: usize, k: usize) -> [(usize, usize, usize); 6] {
+    [
+        (i, j, k),
+        (i, k, j),
+        (j, i, k),
+        (j, k, i),
+        (k, i, j),
+        (k, j, i),
+    ]
+}
+
 /// [`ScalarTaylor`] of `g` at `x`: one hyper-hyper-dual pass (three
 /// seeded directions, eight `f64` lanes) per index triple `i <= j <= k`,
 /// `(N + 2)(N + 1)N / 6` passes in all; each gives `d^3 g / dx_i dx_j dx_k`
@@ -79,13 +101,14 @@ pub fn scalar_taylor3<const N: usize>(
     for i in 0..N {
         for j in i..N {
             for k in j..N {
-                xd[i].eps1 = 1.0;
-                xd[j].eps2 = 1.0;
-                xd[k].eps3 = 1.0;
+                let seeds = |xd: &mut SVector<HyperHyperDual64, N>, v: f64| {
+                    for (lane, idx) in [i, j, k].into_iter().enumerate() {
+                        set_lane(&mut xd[idx], lane, v);
+                    }
+                };
+                seeds(&mut xd, 1.0);
                 let y = g(&xd);
-                xd[i].eps1 = 0.0;
-                xd[j].eps2 = 0.0;
-                xd[k].eps3 = 0.0;
+                seeds(&mut xd, 0.0);
                 if i == 0 && j == 0 && k == 0 {
                     out.value = y.re;
                 }
@@ -99,14 +122,7 @@ pub fn scalar_taylor3<const N: usize>(
                     out.hess[(j, i)] = y.eps1eps2;
                 }
                 let t = y.eps1eps2eps3;
-                for (a, b, c) in [
-                    (i, j, k),
-                    (i, k, j),
-                    (j, i, k),
-                    (j, k, i),
-                    (k, i, j),
-                    (k, j, i),
-                ] {
+                for (a, b, c) in orderings(i, j, k) {
                     out.third[c][(a, b)] = t;
                 }
             }
@@ -201,12 +217,7 @@ fn seeded<const N1: usize, const N2: usize, const M: usize>(
     let set =
         |v: f64, ad: &mut SVector<HyperHyperDual64, N1>, bd: &mut SVector<HyperHyperDual64, N2>| {
             for (lane, &(blk, i)) in seeds.iter().enumerate() {
-                let x = if blk == A { &mut ad[i] } else { &mut bd[i] };
-                match lane {
-                    0 => x.eps1 = v,
-                    1 => x.eps2 = v,
-                    _ => x.eps3 = v,
-                }
+                set_lane(if blk == A { &mut ad[i] } else { &mut bd[i] }, lane, v);
             }
         };
     set(1.0, ad, bd);
@@ -245,14 +256,7 @@ pub fn jacobian_taylor<const N1: usize, const N2: usize, const M: usize>(
                         out.da[p][(i, q)] = y[i].eps1eps2;
                     }
                     let t = y[i].eps1eps2eps3;
-                    for (j, k, l) in [
-                        (p, q, r),
-                        (p, r, q),
-                        (q, p, r),
-                        (q, r, p),
-                        (r, p, q),
-                        (r, q, p),
-                    ] {
+                    for (j, k, l) in orderings(p, q, r) {
                         out.daa[k][l][(i, j)] = t;
                     }
                 }

@@ -645,11 +645,30 @@ impl<M: Dynamics<NX, NU>, S: Observation<NX>, const NX: usize, const NU: usize> 
     }
     fn eval<D: Scalar>(&self, w: &[D], y: &mut [D]) {
         let (xp, u, p, xn) = split_stage::<D, NX, NU>(w);
-        let post = match self.1 {
-            Some(t) => self.0.covariance_step_lifted(t, &xp, &u, &p, &xn),
-            None => self.0.covariance_step(&xp, &u, &p, &xn).1,
-        };
-        pack(&post, y);
+        pack(&self.posterior(&xp, &u, &p, &xn), y);
+    }
+}
+
+impl<M: Dynamics<NX, NU>, S: Observation<NX>, const NX: usize, const NU: usize>
+    CovarianceStep<'_, M, S, NX, NU>
+{
+    /// `P+_t` from the parts of the stage vector (see [`split_stage`]): by
+    /// [`BeliefModel::covariance_step_lifted`] when built by
+    /// [`BeliefModel::covariance_step_lifted_fn`], else by
+    /// [`BeliefModel::covariance_step`].
+    pub fn posterior<D: Scalar>(
+        &self,
+        x_prev: &SVector<D, NX>,
+        u_prev: &SVector<D, NU>,
+        p_prev: &SMatrix<D, NX, NX>,
+        x_next: &SVector<D, NX>,
+    ) -> SMatrix<D, NX, NX> {
+        match self.1 {
+            Some(t) => self
+                .0
+                .covariance_step_lifted(t, x_prev, u_prev, p_prev, x_next),
+            None => self.0.covariance_step(x_prev, u_prev, p_prev, x_next).1,
+        }
     }
 }
 

@@ -684,10 +684,7 @@ where
                 self.taylors.push(prob.model.stage_taylor(&c.w));
             }
             jacobian(
-                &StageFn {
-                    p: prob,
-                    taylor: self.taylors.get(t - 1),
-                },
+                &StageFn::new(&prob.model, self.taylors.get(t - 1)),
                 &c.w,
                 &mut c.sval,
                 &mut c.sjac,
@@ -1937,9 +1934,11 @@ where
         let mut ds = vec![0.0; NX + m];
         let mut pk = vec![0.0; m];
         let mut pk0 = vec![0.0; m];
+        // Feedback acts from the second stage on.
+        let feedback = |t: usize| self.feedback_trials && t >= 2;
         for t in 1..=l.k {
             // Deviation of the rolled-out augmented state from the linear prediction.
-            if t >= 2 {
+            if feedback(t) {
                 pack(&it.p[t - 1], &mut pk);
                 pack(&cur.p[t - 1], &mut pk0);
                 for i in 0..NX {
@@ -1952,7 +1951,7 @@ where
             let kg = &self.gains[t - 1];
             let mut u = cur.u[t - 1];
             for i in 0..NU {
-                let fb: f64 = if self.feedback_trials && t >= 2 {
+                let fb: f64 = if feedback(t) {
                     (0..NX + m).map(|j| kg[(i, j)] * ds[j]).sum()
                 } else {
                     0.0

@@ -11,8 +11,10 @@ use crate::problem::{Problem, StageConstraints};
 use crate::qp::Cone;
 use nalgebra::{SMatrix, SVector};
 use tlqg_ad::VectorFunction;
-use tlqg_model::sym::{sym_len, unpack};
-use tlqg_model::{Cost, Dynamics, Observation, Scalar, StageTaylor, split_stage};
+use tlqg_model::sym::{pack, sym_len, unpack};
+use tlqg_model::{
+    BeliefModel, Cost, CovarianceStep, Dynamics, Observation, Scalar, StageTaylor, split_stage,
+};
 
 /// Where everything sits in the variable vector and the rows.
 #[derive(Clone, Debug)]
@@ -226,16 +228,31 @@ impl Layout {
 
 /// The dynamics and covariance step of one stage as one vector function:
 /// `w = [x_{t-1}, u_{t-1}, P+_{t-1}, x_t] -> [f(x_{t-1}, u_{t-1}); Phi(w)]`.
-/// With `taylor`, only for `f64` and first-order duals at its point (the
-/// covariance step's inner derivatives are lifted from it); without, by
-/// nested duals, for any scalar type.
-pub(crate) struct StageFn<'a, M, S, C, G, const NX: usize, const NU: usize> {
-    pub p: &'a Problem<M, S, C, G, NX, NU>,
-    pub taylor: Option<&'a StageTaylor<NX, NU>>,
+/// With a stage Taylor, only for `f64` and first-order duals at its point
+/// (the covariance step's inner derivatives are lifted from it); without,
+/// by nested duals, for any scalar type.
+pub(crate) struct StageFn<'a, M, S, const NX: usize, const NU: usize> {
+    model: &'a BeliefModel<M, S, NX, NU>,
+    step: CovarianceStep<'a, M, S, NX, NU>,
 }
 
-impl<M, S, C, G, const NX: usize, const NU: usize> VectorFunction
-    for StageFn<'_, M, S, C, G, NX, NU>
+impl<'a, M: Dynamics<NX, NU>, S: Observation<NX>, const NX: usize, const NU: usize>
+    StageFn<'a, M, S, NX, NU>
+{
+    /// The stage function of `model`, lifted from `taylor` if given.
+    pub(crate) fn new(
+        model: &'a BeliefModel<M, S, NX, NU>,
+        taylor: Option<&'a StageTaylor<NX, NU>>,
+    ) -> Self {
+        let step = match taylor {
+            Some(t) => model.covariance_step_lifted_fn(t),
+            None => model.covariance_step_fn(),
+        };
+        Self { model, step }
+    }
+}
+
+impl<M, S, const NX: usize, const NU: usize> VectorFunction for StageFn<'_, M, S, NX, NU>
 where
     M: Dynamics<NX, NU>,
     S: Observation<NX>,
@@ -247,15 +264,10 @@ where
         NX + sym_len(NX)
     }
     fn eval<D: Scalar>(&self, w: &[D], y: &mut [D]) {
-        let (xp, u, _, _) = split_stage::<D, NX, NU>(w);
-        let model = &self.p.model;
-        let f = model.dynamics().step(&xp, &u);
+        let (xp, u, p, xn) = split_stage::<D, NX, NU>(w);
+        let f = self.model.dynamics().step(&xp, &u);
         y[..NX].copy_from_slice(f.as_slice());
-        let step = match self.taylor {
-            Some(t) => model.covariance_step_lifted_fn(t),
-            None => model.covariance_step_fn(),
-        };
-        step.eval(w, &mut y[NX..]);
+        pack(&self.step.posterior(&xp, &u, &p, &xn), &mut y[NX..]);
     }
 }
 
