@@ -123,6 +123,7 @@ struct SolverSection {
     tol_primal: Option<S<f64>>,
     tol_dual: Option<S<f64>>,
     tol_compl: Option<S<f64>>,
+    multistart: Option<S<bool>>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -677,6 +678,9 @@ where
         }
         if let Some(v) = &s.tol_compl {
             solver.tol_compl = positive(cx, "solver.tol_compl", v)?;
+        }
+        if let Some(v) = &s.multistart {
+            solver.multistart = *v.get_ref();
         }
     }
     let (mut runs, mut seed, mut replan_threshold) = (1000usize, 1u64, None);

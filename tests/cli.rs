@@ -184,6 +184,12 @@ fn malformed_scenarios_are_rejected_with_the_field_and_line() {
             "horizon = \"forty\"",
             &[":23: horizon:", "invalid type"],
         ),
+        (
+            "multistart not a boolean",
+            "state_weight = [1.0, 1.0, 1.0]",
+            "state_weight = [1.0, 1.0, 1.0]\n[solver]\nmultistart = 1",
+            &["multistart", "invalid type", "expected a boolean"],
+        ),
     ];
     let dir = tmpdir("bad");
     for (name, from, to, expect) in cases {

@@ -760,3 +760,24 @@ fn library_entry_points_validate_like_the_cli() {
     .unwrap_err();
     assert!(err.to_string().contains("W_x"), "{err}");
 }
+
+/// `[solver] multistart` reaches the settings; the default leaves it off.
+#[test]
+fn scenario_multistart_reaches_the_solver_settings() {
+    let Scenario::Unicycle(plain) = scenario::parse(PAPER_CAR, "paper").unwrap() else {
+        panic!("paper-car is a unicycle scenario");
+    };
+    assert!(!plain.solver.multistart);
+    let text = format!("{PAPER_CAR}\n[solver]\nmultistart = true\n");
+    let Scenario::Unicycle(on) = scenario::parse(&text, "multi.toml").unwrap() else {
+        panic!("paper-car is a unicycle scenario");
+    };
+    assert!(on.solver.multistart);
+    assert_eq!(
+        on.solver,
+        tlqg::solve::Settings {
+            multistart: true,
+            ..plain.solver
+        }
+    );
+}

@@ -442,6 +442,49 @@ fn large_noise_converges_through_the_open_loop_retry() {
     );
 }
 
+/// With `multistart`, `solve` also starts from the detour guesses and keeps
+/// the best converged plan: never worse than the default guess's, and at
+/// low noise (eps = 0.1, K = 40) a better local optimum than the one the
+/// default guess finds (measured: 0.9315725 from the default guess, in 49
+/// iterations; whether it lands there hangs on the path, so only the
+/// ordering is asserted).
+#[test]
+fn multistart_keeps_the_best_local_optimum() {
+    let problem = paper_car::problem(0.1, 40).unwrap();
+    let set = Settings::default();
+    let single = solve(&problem, &set).unwrap();
+    let multi = solve(
+        &problem,
+        &Settings {
+            multistart: true,
+            ..Settings::default()
+        },
+    )
+    .unwrap();
+    assert_eq!(multi.status, Status::Converged, "{}", multi.status);
+    assert!(
+        multi.objective <= single.objective + 1e-9,
+        "multistart {} vs single start {}",
+        multi.objective,
+        single.objective
+    );
+    // Measured: J = 0.7982699 (from a detour guess).
+    assert!(
+        (multi.objective - 0.7982699).abs() < 1e-6,
+        "{}",
+        multi.objective
+    );
+    let r = &multi.residuals;
+    assert!(r.primal_inf <= 1e-8, "{r:?}");
+    assert!(
+        r.dual_inf <= set.tol_dual && r.compl <= set.tol_compl,
+        "{r:?}"
+    );
+    assert!((rederive(&problem, &multi) - multi.objective).abs() < 1e-10);
+    // The time covers every start.
+    assert!(multi.timings.total >= multi.history.last().map_or(0.0, |h| h.time_s));
+}
+
 /// A zone across the straight path that the default guess cannot get
 /// around (radius 0.8 instead of 0.4): `solve` retries from detour guesses
 /// on either side and converges.

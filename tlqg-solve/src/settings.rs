@@ -52,6 +52,15 @@ pub struct Settings {
     /// Print the iteration table to standard error. Default false (use an
     /// [`Observer`](crate::Observer) for other destinations).
     pub verbose: bool,
+    /// Also solve from the detour guesses (a path around every keep-out
+    /// zone on one side, then on the other) when the default guess
+    /// converges, and return the best converged plan. The problem is
+    /// nonconvex and the zones split the paths into classes, so one start
+    /// finds one local optimum: on paper-car at noise scale 0.1 and K = 40
+    /// the default guess ends at J = 0.9316 and a detour at 0.7983. Costs
+    /// up to three solves. Default false (the detours are then tried only
+    /// when the default guess does not converge).
+    pub multistart: bool,
 }
 
 impl Default for Settings {
@@ -69,6 +78,7 @@ impl Default for Settings {
             regularization: 1e-8,
             trust_region_init: 0.25,
             verbose: false,
+            multistart: false,
         }
     }
 }

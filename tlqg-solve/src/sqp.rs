@@ -59,7 +59,9 @@ pub enum InitialGuess<'a, const NX: usize, const NU: usize> {
 /// the worse choice in general): up to six attempts, all within
 /// `settings.max_time`. It returns the best plan: converged, then
 /// feasible (both by the lowest objective), then the rest (by the
-/// smallest constraint violation). The subproblems go to [`IpmBackend`] (with Clarabel
+/// smallest constraint violation). With [`Settings::multistart`] it tries
+/// the detour guesses even when the default guess converges, and returns
+/// the best of the converged plans. The subproblems go to [`IpmBackend`] (with Clarabel
 /// as its fallback); [`solve_observed`] takes any backend.
 pub fn solve<M, S, C, G, const NX: usize, const NU: usize>(
     problem: &Problem<M, S, C, G, NX, NU>,
@@ -97,13 +99,16 @@ where
 {
     let t0 = Instant::now();
     let first = solve_with(problem, settings, InitialGuess::Default, observer, backend)?;
-    if first.status.is_converged() || matches!(first.status, Status::TimeLimit) {
+    if (first.status.is_converged() && !settings.multistart)
+        || matches!(first.status, Status::TimeLimit)
+    {
         return Ok(first);
     }
-    // Retries: the detour guesses, then, if none converges, the default
-    // and the detour guesses again with open-loop trial steps (where the
-    // feedback trials crawl, at large noise, those often converge). Each
-    // round keeps the best plan; all share the wall-time limit.
+    // Retries (or, with `multistart`, further starts): the detour guesses,
+    // then, if none converges, the default and the detour guesses again
+    // with open-loop trial steps (where the feedback trials crawl, at large
+    // noise, those often converge). Each round keeps the best plan; all
+    // share the wall-time limit.
     let detours: Vec<Vec<SVector<f64, NU>>> = [1.0, -1.0]
         .into_iter()
         .map_while(|side| detour_guess(problem, side))
