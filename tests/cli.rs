@@ -188,7 +188,7 @@ fn malformed_scenarios_are_rejected_with_the_field_and_line() {
             "multistart not a boolean",
             "state_weight = [1.0, 1.0, 1.0]",
             "state_weight = [1.0, 1.0, 1.0]\n[solver]\nmultistart = 1",
-            &["multistart", "invalid type", "expected a boolean"],
+            &[":34:", "multistart", "invalid type", "expected a boolean"],
         ),
     ];
     let dir = tmpdir("bad");

@@ -442,33 +442,74 @@ fn large_noise_converges_through_the_open_loop_retry() {
     );
 }
 
-/// With `multistart`, `solve` also starts from the detour guesses and keeps
-/// the best converged plan: never worse than the default guess's, and at
-/// low noise (eps = 0.1, K = 40) a better local optimum than the one the
-/// default guess finds (measured: 0.9315725 from the default guess, in 49
-/// iterations; whether it lands there hangs on the path, so only the
-/// ordering is asserted).
+/// Counts `solve_observed`'s attempts and keeps each one's end.
+#[derive(Default)]
+struct Attempts {
+    ends: Vec<(String, f64)>,
+    last_objective: f64,
+    objectives: Vec<f64>,
+}
+
+impl tlqg::solve::Observer for Attempts {
+    fn iter(&mut self, r: &tlqg::solve::IterationRecord) {
+        self.last_objective = r.objective;
+    }
+    fn finish(&mut self, status: &str, _iterations: usize, time_s: f64) {
+        self.ends.push((status.to_string(), time_s));
+        self.objectives.push(self.last_objective);
+    }
+}
+
+/// With `multistart`, `solve` also starts from the two detour guesses and
+/// keeps the best converged plan: three attempts instead of one, never
+/// worse than the default guess's plan, and at low noise (eps = 0.1,
+/// K = 40) a better local optimum than the default guess's.
 #[test]
 fn multistart_keeps_the_best_local_optimum() {
     let problem = paper_car::problem(0.1, 40).unwrap();
     let set = Settings::default();
-    let single = solve(&problem, &set).unwrap();
-    let multi = solve(
-        &problem,
-        &Settings {
-            multistart: true,
-            ..Settings::default()
-        },
-    )
-    .unwrap();
+    let run = |multistart: bool| {
+        let mut seen = Attempts::default();
+        let plan = tlqg::solve::solve_observed(
+            &problem,
+            &Settings {
+                multistart,
+                ..Settings::default()
+            },
+            &mut seen,
+            &mut tlqg::solve::IpmBackend::default(),
+        )
+        .unwrap();
+        (plan, seen)
+    };
+    let (single, one) = run(false);
+    let (multi, three) = run(true);
+    assert_eq!(one.ends.len(), 1, "{:?}", one.ends);
+    assert_eq!(three.ends.len(), 3, "{:?}", three.ends);
+    assert_eq!(single.status, Status::Converged, "{}", single.status);
     assert_eq!(multi.status, Status::Converged, "{}", multi.status);
+    // The plan is the best attempt's (every attempt converges here).
+    let best = three
+        .objectives
+        .iter()
+        .copied()
+        .fold(f64::INFINITY, f64::min);
     assert!(
-        multi.objective <= single.objective + 1e-9,
+        (multi.objective - best).abs() < 1e-9,
+        "{} vs {:?}",
+        multi.objective,
+        three.objectives
+    );
+    assert!(multi.objective <= single.objective + 1e-12);
+    // Measured: the default guess ends at J = 0.9315725 (49 iterations)
+    // and the best detour at 0.7982699, IPOPT's optimum from the default
+    // guess (README, "Several starts").
+    assert!(
+        multi.objective < single.objective - 0.05,
         "multistart {} vs single start {}",
         multi.objective,
         single.objective
     );
-    // Measured: J = 0.7982699 (from a detour guess).
     assert!(
         (multi.objective - 0.7982699).abs() < 1e-6,
         "{}",
@@ -481,8 +522,13 @@ fn multistart_keeps_the_best_local_optimum() {
         "{r:?}"
     );
     assert!((rederive(&problem, &multi) - multi.objective).abs() < 1e-10);
-    // The time covers every start.
-    assert!(multi.timings.total >= multi.history.last().map_or(0.0, |h| h.time_s));
+    // The total time covers every attempt.
+    let sum: f64 = three.ends.iter().map(|e| e.1).sum();
+    assert!(
+        multi.timings.total >= sum,
+        "{} < {sum}",
+        multi.timings.total
+    );
 }
 
 /// A zone across the straight path that the default guess cannot get

@@ -52,14 +52,18 @@ pub struct Settings {
     /// Print the iteration table to standard error. Default false (use an
     /// [`Observer`](crate::Observer) for other destinations).
     pub verbose: bool,
-    /// Also solve from the detour guesses (a path around every keep-out
-    /// zone on one side, then on the other) when the default guess
-    /// converges, and return the best converged plan. The problem is
-    /// nonconvex and the zones split the paths into classes, so one start
-    /// finds one local optimum: on paper-car at noise scale 0.1 and K = 40
-    /// the default guess ends at J = 0.9316 and a detour at 0.7983. Costs
-    /// up to three solves. Default false (the detours are then tried only
-    /// when the default guess does not converge).
+    /// Also solve from the detour guesses (the straight path to the goal
+    /// bent around every keep-out zone in the way, on one side, then on
+    /// the other) when the default guess converges, and return the best
+    /// converged plan. The problem is nonconvex and the zones split the
+    /// paths into classes, so one start finds one local optimum: on
+    /// paper-car at noise scale 0.1 and K = 40 the default guess ends at
+    /// J = 0.9316 and a detour at 0.7983. Up to three solves; no effect
+    /// without a goal and a zone in the way. Read by
+    /// [`solve`](crate::solve) and [`solve_observed`](crate::solve_observed)
+    /// only ([`solve_with`](crate::solve_with), and so replanning, solves
+    /// from the one guess it is given). Default false (the detours are
+    /// then tried only when the default guess does not converge).
     pub multistart: bool,
 }
 
