@@ -270,10 +270,16 @@ struct Setup {
     g_loc: Vec<usize>,
     bp_ptr: Vec<usize>,
     bp: Vec<usize>,
+    /// The distinct positions in `bp`: the only entries of the reduced
+    /// matrix that change between the factorisations of one subproblem.
+    bp_distinct: Vec<usize>,
     /// The reduced matrix's values (in the factor's pattern, upper
-    /// triangle, CSC) and value positions.
+    /// triangle, CSC) and value positions. Between factorisations `kv`
+    /// equals `kv_base` outside `bp_distinct`.
     kv: Vec<f64>,
     kv_base: Vec<f64>,
+    /// Whether every entry of `kv_base` is finite.
+    base_finite: bool,
     /// Dense `G` rows per block (`gd_ptr` into `gdense`).
     gd_ptr: Vec<usize>,
     gdense: Vec<f64>,
@@ -565,6 +571,9 @@ impl Setup {
             }
             bp_ptr.push(bp.len());
         }
+        let mut bp_distinct = bp.clone();
+        bp_distinct.sort_unstable();
+        bp_distinct.dedup();
         let ldl = Ldl::new(nk, &k_colptr, &k_rowidx);
         let mut signs = vec![1i8; nk];
         for &pi in &perm_inv[n..] {
@@ -637,8 +646,10 @@ impl Setup {
             g_loc,
             bp_ptr,
             bp,
+            bp_distinct,
             kv: vec![0.0; k_rowidx.len()],
             kv_base: vec![0.0; k_rowidx.len()],
+            base_finite: true,
             gdense: vec![0.0; gd_ptr[gd_ptr.len() - 1]],
             gd_ptr,
             p_pos,
@@ -680,6 +691,8 @@ impl Setup {
         for e in 0..ne {
             kb[self.diag_pos[n + e]] -= reg;
         }
+        self.base_finite = kb.iter().all(|v| v.is_finite());
+        self.kv.copy_from_slice(&self.kv_base);
         self.gdense.iter_mut().for_each(|v| *v = 0.0);
         for (bi, b) in self.blocks.iter().enumerate() {
             let nc = self.bc_ptr[bi + 1] - self.bc_ptr[bi];
@@ -697,7 +710,10 @@ impl Setup {
     /// `identity`) over [`Setup::prepare`]'s fixed part, and factors it.
     fn factor(&mut self, identity: bool, reg: f64) -> Result<(), String> {
         let kv = &mut self.kv;
-        kv.copy_from_slice(&self.kv_base);
+        // Only the cone terms' positions differ from `kv_base`.
+        for &p in &self.bp_distinct {
+            kv[p] = self.kv_base[p];
+        }
         // Non-negative rows: Omega = z / s, a rank-one term each.
         for bi in 0..self.no {
             let nc = self.bc_ptr[bi + 1] - self.bc_ptr[bi];
@@ -753,7 +769,7 @@ impl Setup {
                 }
             }
         }
-        if kv.iter().any(|v| !v.is_finite()) {
+        if !self.base_finite || self.bp_distinct.iter().any(|&p| !kv[p].is_finite()) {
             return Err("non-finite reduced system".into());
         }
         self.ldl
@@ -1621,6 +1637,66 @@ mod tests {
         (0..x.len())
             .map(|i| 0.5 * px[i] * x[i] + qp.q[i] * x[i])
             .sum()
+    }
+
+    /// A non-finite entry in `P`, in an equality row or in a cone row is
+    /// refused before factoring (the cone rows enter only the positions the
+    /// factorisations refresh), cold or warm, and the next subproblem of
+    /// the pattern, finite again, is solved: each subproblem restores the
+    /// whole reduced matrix.
+    #[test]
+    fn non_finite_entries_are_refused_and_the_next_subproblem_recovers() {
+        let mut ipm = IpmBackend {
+            settings: IpmSettings {
+                fallback: false,
+                ..IpmSettings::default()
+            },
+            ..IpmBackend::default()
+        };
+        let r = random_qp(3, 1.0);
+        let ne = match r.cones[0] {
+            Cone::Zero(ne) => ne,
+            _ => unreachable!("random_qp puts the equalities first"),
+        };
+        let rows = r.a.symbolic().row_idx().to_vec();
+        let eq_entry = rows.iter().position(|&i| i < ne).unwrap();
+        let cone_entry = rows.iter().position(|&i| i >= ne).unwrap();
+        for (what, in_p, k) in [
+            ("P", true, 0),
+            ("equality row", false, eq_entry),
+            ("cone row", false, cone_entry),
+        ] {
+            for warm in [false, true] {
+                if warm {
+                    assert_eq!(ipm.solve(&r.qp()).status, QpStatus::Solved, "{what}");
+                } else {
+                    ipm.setup = None;
+                }
+                let (mut p, mut a) = (r.p.clone(), r.a.clone());
+                if in_p {
+                    p.val_mut()[k] = f64::NAN;
+                } else {
+                    a.val_mut()[k] = f64::INFINITY;
+                }
+                let bad = ConicQp {
+                    p: p.as_ref(),
+                    q: &r.q,
+                    a: a.as_ref(),
+                    b: &r.b,
+                    cones: &r.cones,
+                };
+                match ipm.solve(&bad).status {
+                    QpStatus::Failed(why) => assert!(why.contains("non-finite"), "{what}: {why}"),
+                    other => panic!("{what} (warm {warm}): {other:?}"),
+                }
+                let good = ipm.solve(&r.qp());
+                assert_eq!(good.status, QpStatus::Solved, "{what} (warm {warm})");
+                assert!(
+                    kkt(&r.qp(), &good.x, &good.z) < 1e-8,
+                    "{what} (warm {warm})"
+                );
+            }
+        }
     }
 
     /// Random feasible conic QPs over six orders of magnitude of scale:
