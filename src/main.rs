@@ -16,6 +16,17 @@ use tlqg::solve::{
 };
 use tlqg_model::Dynamics;
 
+/// Writes one line of the report to standard output. The report only
+/// summarises the files written, so a closed or failing standard output
+/// (`tlqg plan | head -1`) must not stop the work or panic: write errors
+/// are ignored.
+macro_rules! say {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stdout().lock(), $($t)*);
+    }};
+}
+
 #[derive(Parser)]
 #[command(name = "tlqg", version, about = "T-LQG belief-space planning")]
 struct Cli {
@@ -275,9 +286,12 @@ fn plot_err(e: tlqg::plot::PlotError) -> CliError {
 
 fn summary<const NX: usize, const NU: usize>(name: &str, plan: &Plan<NX, NU>) {
     let r = &plan.residuals;
-    println!(
+    say!(
         "{name}: {} (objective {:.7}, {} iterations, {:.3} s)",
-        plan.status, plan.objective, plan.iterations, plan.timings.total
+        plan.status,
+        plan.objective,
+        plan.iterations,
+        plan.timings.total
     );
     let keep = r
         .keep_out_margin
@@ -290,7 +304,7 @@ fn summary<const NX: usize, const NU: usize>(name: &str, plan: &Plan<NX, NU>) {
         .iter()
         .copied()
         .fold(f64::INFINITY, f64::min);
-    println!(
+    say!(
         "margins: goal {:.2e}, keep-out {}, control {:.2e}; KKT: primal {:.1e}, dual {:.1e}, complementarity {:.1e}",
         r.goal_margin.unwrap_or(f64::NAN),
         if keep.is_finite() {
@@ -350,7 +364,7 @@ where
     )
     .map_err(plot_err)?;
     summary(&b.name, &plan);
-    println!("wrote {}, plan.svg, convergence.svg", path.display());
+    say!("wrote {}, plan.svg, convergence.svg", path.display());
     Ok(if plan.status.is_converged() { 0 } else { 1 })
 }
 
@@ -456,7 +470,7 @@ where
         &xy(&means, idx),
     )
     .map_err(plot_err)?;
-    println!(
+    say!(
         "{runs} runs: J^pi {:.5} +- {:.5} (J^p {:.5}), goal reached {:.1}%, keep-out entered {:.1}%, estimation error {:.4}",
         st.cost_mean,
         st.cost_std,
@@ -465,7 +479,7 @@ where
         100.0 * st.keep_out_rate,
         st.estimation_error
     );
-    println!("wrote {}, execution.svg, estimate.svg", path.display());
+    say!("wrote {}, execution.svg, estimate.svg", path.display());
     Ok(if plan.status.is_converged() { 0 } else { 1 })
 }
 
@@ -523,18 +537,19 @@ where
         ));
     }
     let tol = 1e-6;
-    println!(
+    say!(
         "{:<60} {:>12}",
-        "derivative (worst over 8 points of a probe rollout)", "scaled error"
+        "derivative (worst over 8 points of a probe rollout)",
+        "scaled error"
     );
     for (name, e) in &worst {
-        println!(
+        say!(
             "{name:<60} {e:>12.2e}{}",
             if *e > tol { "  FAIL" } else { "" }
         );
     }
     let ok = worst.iter().all(|(_, e)| *e <= tol);
-    println!(
+    say!(
         "{}",
         if ok {
             "all derivatives agree with finite differences to 1e-6"
@@ -574,7 +589,14 @@ where
         },
         delta,
     )?;
-    print!("{}", tlqg::separation_table(&rows, delta));
+    {
+        use std::io::Write as _;
+        let _ = write!(
+            std::io::stdout().lock(),
+            "{}",
+            tlqg::separation_table(&rows, delta)
+        );
+    }
     let mut table = Vec::new();
     for r in &rows {
         let s = &r.stats;
@@ -599,7 +621,7 @@ where
         &rows.iter().map(|r| r.scaled_log_exit).collect::<Vec<_>>(),
     )
     .map_err(plot_err)?;
-    println!("wrote {}, separation.svg", path.display());
+    say!("wrote {}, separation.svg", path.display());
     Ok(0)
 }
 
@@ -651,7 +673,8 @@ fn main() -> ExitCode {
     match run(cli) {
         Ok(code) => ExitCode::from(code),
         Err(e) => {
-            eprintln!("error: {e}");
+            use std::io::Write as _;
+            let _ = writeln!(std::io::stderr().lock(), "error: {e}");
             ExitCode::from(e.code())
         }
     }

@@ -256,3 +256,26 @@ fn check_and_the_separation_experiment() {
     let (code, _, _) = tlqg(&["experiment", "separation", "--delta", "-1"]);
     assert_eq!(code, 2);
 }
+
+/// A reader that closes the pipe early (`tlqg plan | head -1`) neither
+/// stops the work nor panics: the files are written and the exit code is
+/// the solve's.
+#[test]
+fn a_closed_standard_output_is_not_a_panic() {
+    let dir = tmpdir("closed-stdout");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_tlqg"))
+        .args(["plan", "--out", dir.to_str().unwrap()])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("runs");
+    // Close the read end before the solve (tens of milliseconds) prints.
+    drop(child.stdout.take());
+    let out = child.wait_with_output().expect("waits");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "{stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    for f in ["plan.json", "plan.svg", "convergence.svg"] {
+        assert!(dir.join(f).is_file(), "{f} not written");
+    }
+}
