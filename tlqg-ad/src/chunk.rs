@@ -121,12 +121,25 @@ pub trait VectorFunction {
     fn eval<D: Scalar>(&self, x: &[D], y: &mut [D]);
 }
 
+/// Input and output buffers of one lane width.
+#[derive(Debug, Default, Clone)]
+struct Lanes<const L: usize> {
+    x: Vec<DualSVec<f64, L>>,
+    y: Vec<DualSVec<f64, L>>,
+}
+
 /// Reusable buffers for [`jacobian`]: after the first call with given sizes,
 /// further calls allocate nothing.
 #[derive(Debug, Default, Clone)]
 pub struct JacobianWorkspace {
-    x: Vec<Dual1>,
-    y: Vec<Dual1>,
+    l1: Lanes<1>,
+    l2: Lanes<2>,
+    l3: Lanes<3>,
+    l4: Lanes<4>,
+    l5: Lanes<5>,
+    l6: Lanes<6>,
+    l7: Lanes<7>,
+    l8: Lanes<8>,
 }
 
 impl JacobianWorkspace {
@@ -136,8 +149,18 @@ impl JacobianWorkspace {
     }
 }
 
+/// Directions per pass of [`jacobian`] for `n` inputs: as few passes as
+/// [`n_chunks`] (at most [`CHUNK`] directions each), with the directions
+/// spread evenly over them (14 inputs: two passes of 7, not 8 and 6).
+#[inline]
+pub fn lanes_per_pass(n: usize) -> usize {
+    n.div_ceil(n_chunks(n)).max(1)
+}
+
 /// Value and Jacobian (`n_out x n_in`) of a [`VectorFunction`] at `x`, by
-/// [`n_chunks`]`(n_in)` chunked dual passes.
+/// [`n_chunks`]`(n_in)` dual passes of [`lanes_per_pass`]`(n_in)`
+/// directions each. Each direction's derivative is computed by the same
+/// operations whatever the lane count, so the result does not depend on it.
 ///
 /// # Panics
 /// If `x`, `value` or `jac` do not match the function's sizes (a programming
@@ -164,18 +187,135 @@ pub fn jacobian<F: VectorFunction + ?Sized>(
         value.len()
     );
     assert_eq!(jac.shape(), (m, n), "jacobian: jac has the wrong shape");
-    ws.x.resize(n, Dual1::from_re(0.0));
-    ws.y.resize(m, Dual1::from_re(0.0));
-    for c in 0..n_chunks(n) {
-        seed_slice(x, 0, c, &mut ws.x);
-        f.eval(&ws.x, &mut ws.y);
+    match lanes_per_pass(n) {
+        1 => jacobian_lanes(f, x, value, jac, &mut ws.l1),
+        2 => jacobian_lanes(f, x, value, jac, &mut ws.l2),
+        3 => jacobian_lanes(f, x, value, jac, &mut ws.l3),
+        4 => jacobian_lanes(f, x, value, jac, &mut ws.l4),
+        5 => jacobian_lanes(f, x, value, jac, &mut ws.l5),
+        6 => jacobian_lanes(f, x, value, jac, &mut ws.l6),
+        7 => jacobian_lanes(f, x, value, jac, &mut ws.l7),
+        _ => jacobian_lanes(f, x, value, jac, &mut ws.l8),
+    }
+}
+
+/// [`jacobian`] in passes of `L` directions.
+fn jacobian_lanes<F: VectorFunction + ?Sized, const L: usize>(
+    f: &F,
+    x: &[f64],
+    value: &mut [f64],
+    jac: &mut DMatrix<f64>,
+    buf: &mut Lanes<L>,
+) {
+    let (n, m) = (x.len(), value.len());
+    buf.x.resize(n, DualSVec::from_re(0.0));
+    buf.y.resize(m, DualSVec::from_re(0.0));
+    for start in (0..n.max(1)).step_by(L) {
+        let end = (start + L).min(n);
+        for (var, (xd, &v)) in buf.x.iter_mut().zip(x).enumerate() {
+            let d = DualSVec::from_re(v);
+            *xd = if (start..end).contains(&var) {
+                d.derivative(var - start)
+            } else {
+                d
+            };
+        }
+        f.eval(&buf.x, &mut buf.y);
         for i in 0..m {
-            value[i] = ws.y[i].re;
-            let start = c * CHUNK;
-            let end = (start + CHUNK).min(n);
-            match &ws.y[i].eps.0 {
+            value[i] = buf.y[i].re;
+            match &buf.y[i].eps.0 {
                 Some(e) => (start..end).for_each(|var| jac[(i, var)] = e[var - start]),
                 None => (start..end).for_each(|var| jac[(i, var)] = 0.0),
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `y_k = sin(x_k) x_{k+1 mod n} + exp(0.1 sum x)` for `k < n`, and
+    /// `y_n = sum x_i^2`.
+    struct Coupled(usize);
+
+    impl VectorFunction for Coupled {
+        fn n_in(&self) -> usize {
+            self.0
+        }
+        fn n_out(&self) -> usize {
+            self.0 + 1
+        }
+        fn eval<D: Scalar>(&self, x: &[D], y: &mut [D]) {
+            let n = self.0;
+            let mut sum = D::from(0.0);
+            let mut sq = D::from(0.0);
+            for &v in x {
+                sum += v;
+                sq += v * v;
+            }
+            let e = (sum * 0.1).exp();
+            for k in 0..n {
+                y[k] = x[k].sin() * x[(k + 1) % n] + e;
+            }
+            y[n] = sq;
+        }
+    }
+
+    #[test]
+    fn passes_are_as_few_as_possible_and_balanced() {
+        let cases = [
+            (0, 1),
+            (1, 1),
+            (5, 5),
+            (8, 8),
+            (9, 5),
+            (14, 7),
+            (16, 8),
+            (17, 6),
+            (25, 7),
+        ];
+        for (n, lanes) in cases {
+            assert_eq!(lanes_per_pass(n), lanes, "n = {n}");
+            assert_eq!(n.max(1).div_ceil(lanes), n_chunks(n), "n = {n}");
+        }
+    }
+
+    /// The balanced passes give bit for bit the Jacobian of passes of
+    /// eight directions, and both the analytic one, for 0 to 20 inputs.
+    #[test]
+    fn balanced_passes_equal_eight_lane_passes_and_the_analytic_jacobian() {
+        for n in 0..=20usize {
+            let f = Coupled(n);
+            let x: Vec<f64> = (0..n).map(|i| 0.3 + 0.17 * i as f64).collect();
+            let (mut v1, mut j1) = (vec![0.0; n + 1], DMatrix::zeros(n + 1, n));
+            let (mut v8, mut j8) = (vec![0.0; n + 1], DMatrix::zeros(n + 1, n));
+            let mut ws = JacobianWorkspace::new();
+            jacobian(&f, &x, &mut v1, &mut j1, &mut ws);
+            jacobian_lanes(&f, &x, &mut v8, &mut j8, &mut Lanes::<8>::default());
+            assert_eq!(v1, v8, "n = {n}");
+            assert_eq!(j1, j8, "n = {n}");
+            let e = (0.1 * x.iter().sum::<f64>()).exp();
+            for k in 0..=n {
+                for j in 0..n {
+                    let want = if k == n {
+                        2.0 * x[j]
+                    } else {
+                        let mut d = 0.1 * e;
+                        if j == k {
+                            d += x[k].cos() * x[(k + 1) % n];
+                        }
+                        if j == (k + 1) % n {
+                            d += x[k].sin();
+                        }
+                        d
+                    };
+                    assert!(
+                        (j1[(k, j)] - want).abs() < 1e-12,
+                        "n = {n}: ({k}, {j}) {} vs {want}",
+                        j1[(k, j)]
+                    );
+                }
             }
         }
     }

@@ -8,7 +8,9 @@
 //!   are seeded in chunks of [`CHUNK`] directions carried by one fixed-size
 //!   dual vector [`Dual1`], so a function of `n <= CHUNK` inputs (for
 //!   instance `f(x, u)` with `nx + nu <= 8`, giving `A` and `B`) is
-//!   differentiated in **one pass** with no heap allocation per dual number;
+//!   differentiated in **one pass** with no heap allocation per dual number
+//!   ([`jacobian`] spreads more inputs evenly over as few passes:
+//!   [`lanes_per_pass`]);
 //! * **second order** ([`hessian`], [`second_derivatives`],
 //!   [`hessian_weighted`]): Hessians of scalar functions and per-output
 //!   Hessians of vector functions (that is, derivatives of Jacobians such as
@@ -60,8 +62,8 @@ pub use num_dual;
 pub use num_dual::DualNum;
 
 pub use chunk::{
-    CHUNK, Dual1, JacobianWorkspace, VectorFunction, jacobian, jacobian2, lane_of, n_chunks,
-    seed_block, seed_slice, write_lanes,
+    CHUNK, Dual1, JacobianWorkspace, VectorFunction, jacobian, jacobian2, lane_of, lanes_per_pass,
+    n_chunks, seed_block, seed_slice, write_lanes,
 };
 pub use fd::{
     FdError, FdOptions, FdReport, check_gradient, check_jacobian, fd_gradient, fd_jacobian,
