@@ -1,7 +1,7 @@
 //! Second-order forward differentiation: Hessians and derivatives of Jacobians.
 
 use crate::Scalar;
-use crate::chunk::{CHUNK, VectorFunction, lane_of, n_chunks};
+use crate::chunk::{CHUNK, VectorFunction, lanes_per_pass, n_chunks};
 use nalgebra::DMatrix;
 use num_dual::{Dual2SVec, HyperDualSVec64};
 
@@ -22,14 +22,36 @@ pub trait ScalarFunction {
     fn eval<D: Scalar>(&self, x: &[D]) -> D;
 }
 
+/// Second-order buffers of one lane width.
+#[derive(Debug, Default, Clone)]
+struct SecondLanes<const L: usize> {
+    x2: Vec<Dual2SVec<f64, L>>,
+    y2: Vec<Dual2SVec<f64, L>>,
+    xh: Vec<HyperDualSVec64<L, L>>,
+    yh: Vec<HyperDualSVec64<L, L>>,
+}
+
+impl<const L: usize> SecondLanes<L> {
+    fn fit(&mut self, n: usize, m: usize) {
+        self.x2.resize(n, Dual2SVec::from_re(0.0));
+        self.y2.resize(m, Dual2SVec::from_re(0.0));
+        self.xh.resize(n, HyperDualSVec64::from_re(0.0));
+        self.yh.resize(m, HyperDualSVec64::from_re(0.0));
+    }
+}
+
 /// Reusable buffers for the second-order engines: after the first call with
 /// given sizes, further calls allocate nothing.
 #[derive(Debug, Default, Clone)]
 pub struct HessianWorkspace {
-    x2: Vec<Dual2>,
-    y2: Vec<Dual2>,
-    xh: Vec<Hyper>,
-    yh: Vec<Hyper>,
+    l1: SecondLanes<1>,
+    l2: SecondLanes<2>,
+    l3: SecondLanes<3>,
+    l4: SecondLanes<4>,
+    l5: SecondLanes<5>,
+    l6: SecondLanes<6>,
+    l7: SecondLanes<7>,
+    l8: SecondLanes<8>,
     grad: Vec<f64>,
 }
 
@@ -38,21 +60,24 @@ impl HessianWorkspace {
     pub fn new() -> Self {
         Self::default()
     }
-
-    fn fit(&mut self, n: usize, m: usize) {
-        self.x2.resize(n, Dual2::from_re(0.0));
-        self.y2.resize(m, Dual2::from_re(0.0));
-        self.xh.resize(n, Hyper::from_re(0.0));
-        self.yh.resize(m, Hyper::from_re(0.0));
-        self.grad.resize(n, 0.0);
-    }
 }
 
-/// One pass with the directions of chunk `c` on the diagonal block.
-fn diag_pass<F: VectorFunction + ?Sized>(f: &F, x: &[f64], c: usize, ws: &mut HessianWorkspace) {
+/// The lane of `var` in the pass whose directions start at `start`.
+#[inline]
+fn lane<const L: usize>(var: usize, start: usize) -> Option<usize> {
+    (var >= start && var < start + L).then(|| var - start)
+}
+
+/// One pass with the directions from `c` (a start index) on the diagonal block.
+fn diag_pass<F: VectorFunction + ?Sized, const L: usize>(
+    f: &F,
+    x: &[f64],
+    c: usize,
+    ws: &mut SecondLanes<L>,
+) {
     for (var, (xd, &v)) in ws.x2.iter_mut().zip(x).enumerate() {
-        let d = Dual2::from_re(v);
-        *xd = match lane_of(var, c) {
+        let d = Dual2SVec::from_re(v);
+        *xd = match lane::<L>(var, c) {
             Some(l) => d.derivative(l),
             None => d,
         };
@@ -60,20 +85,21 @@ fn diag_pass<F: VectorFunction + ?Sized>(f: &F, x: &[f64], c: usize, ws: &mut He
     f.eval(&ws.x2, &mut ws.y2);
 }
 
-/// One pass with chunk `a` as first and chunk `b` as second directions.
-fn off_pass<F: VectorFunction + ?Sized>(
+/// One pass with the directions from `a` as first and from `b` as second
+/// directions.
+fn off_pass<F: VectorFunction + ?Sized, const L: usize>(
     f: &F,
     x: &[f64],
     a: usize,
     b: usize,
-    ws: &mut HessianWorkspace,
+    ws: &mut SecondLanes<L>,
 ) {
     for (var, (xd, &v)) in ws.xh.iter_mut().zip(x).enumerate() {
-        let mut d = Hyper::from_re(v);
-        if let Some(l) = lane_of(var, a) {
+        let mut d = HyperDualSVec64::from_re(v);
+        if let Some(l) = lane::<L>(var, a) {
             d = d.derivative1(l);
         }
-        if let Some(l) = lane_of(var, b) {
+        if let Some(l) = lane::<L>(var, b) {
             d = d.derivative2(l);
         }
         *xd = d;
@@ -81,10 +107,16 @@ fn off_pass<F: VectorFunction + ?Sized>(
     f.eval(&ws.xh, &mut ws.yh);
 }
 
-/// Adds a diagonal-pass result into gradient row `grad` and Hessian `hess`.
-fn store_diag(y: &Dual2, c: usize, n: usize, grad: &mut [f64], hess: &mut DMatrix<f64>) {
-    let s = c * CHUNK;
-    let e = (s + CHUNK).min(n);
+/// Adds a diagonal-pass result (directions from `s`) into gradient row
+/// `grad` and Hessian `hess`.
+fn store_diag<const L: usize>(
+    y: &Dual2SVec<f64, L>,
+    s: usize,
+    n: usize,
+    grad: &mut [f64],
+    hess: &mut DMatrix<f64>,
+) {
+    let e = (s + L).min(n);
     for i in s..e {
         grad[i] = y.v1.0.as_ref().map_or(0.0, |g| g[i - s]);
         for j in s..e {
@@ -93,10 +125,15 @@ fn store_diag(y: &Dual2, c: usize, n: usize, grad: &mut [f64], hess: &mut DMatri
     }
 }
 
-fn store_off(y: &Hyper, a: usize, b: usize, n: usize, hess: &mut DMatrix<f64>) {
-    let (sa, sb) = (a * CHUNK, b * CHUNK);
-    for i in sa..(sa + CHUNK).min(n) {
-        for j in sb..(sb + CHUNK).min(n) {
+fn store_off<const L: usize>(
+    y: &HyperDualSVec64<L, L>,
+    sa: usize,
+    sb: usize,
+    n: usize,
+    hess: &mut DMatrix<f64>,
+) {
+    for i in sa..(sa + L).min(n) {
+        for j in sb..(sb + L).min(n) {
             let v = y.eps1eps2.0.as_ref().map_or(0.0, |h| h[(i - sa, j - sb)]);
             hess[(i, j)] = v;
             hess[(j, i)] = v;
@@ -151,22 +188,25 @@ pub fn second_derivatives<F: VectorFunction + ?Sized>(
     for h in hess.iter() {
         assert_eq!(h.shape(), (n, n), "every hess[i] must be {n} x {n}");
     }
-    ws.fit(n, m);
-    let nc = n_chunks(n);
     let mut grad = std::mem::take(&mut ws.grad);
+    grad.resize(n, 0.0);
+    let lw = &mut ws.l8;
+    lw.fit(n, m);
+    let nc = n_chunks(n);
     for c in 0..nc {
-        diag_pass(f, x, c, ws);
+        let sc = c * CHUNK;
+        diag_pass(f, x, sc, lw);
         for i in 0..m {
-            value[i] = ws.y2[i].re;
-            store_diag(&ws.y2[i], c, n, &mut grad, &mut hess[i]);
-            for (j, g) in grad.iter().enumerate().skip(c * CHUNK).take(CHUNK) {
+            value[i] = lw.y2[i].re;
+            store_diag(&lw.y2[i], sc, n, &mut grad, &mut hess[i]);
+            for (j, g) in grad.iter().enumerate().skip(sc).take(CHUNK) {
                 jac[(i, j)] = *g;
             }
         }
         for b in c + 1..nc {
-            off_pass(f, x, c, b, ws);
+            off_pass(f, x, sc, b * CHUNK, lw);
             for i in 0..m {
-                store_off(&ws.yh[i], c, b, n, &mut hess[i]);
+                store_off(&lw.yh[i], sc, b * CHUNK, n, &mut hess[i]);
             }
         }
     }
@@ -174,7 +214,9 @@ pub fn second_derivatives<F: VectorFunction + ?Sized>(
 }
 
 /// Value, Jacobian and the Hessian of the weighted sum `sum_i w_i f_i(x)`
-/// (a Lagrangian Hessian when `w` are multipliers).
+/// (a Lagrangian Hessian when `w` are multipliers), in passes of
+/// [`lanes_per_pass`]`(n)` directions (`c (c + 1) / 2` passes for
+/// `c = n_chunks(n)` blocks).
 ///
 /// # Panics
 /// If the buffers do not match the function's sizes.
@@ -192,31 +234,58 @@ pub fn hessian_weighted<F: VectorFunction + ?Sized>(
     let (n, m) = (f.n_in(), f.n_out());
     assert_eq!(w.len(), m, "w has length {} (it should be {m})", w.len());
     assert_eq!(hess.shape(), (n, n), "hess must be {n} x {n}");
-    ws.fit(n, m);
-    let nc = n_chunks(n);
     let mut grad = std::mem::take(&mut ws.grad);
-    for c in 0..nc {
-        diag_pass(f, x, c, ws);
-        let mut s = Dual2::from_re(0.0);
-        for i in 0..m {
-            value[i] = ws.y2[i].re;
-            let s_ = c * CHUNK;
-            for j in s_..(s_ + CHUNK).min(n) {
-                jac[(i, j)] = ws.y2[i].v1.0.as_ref().map_or(0.0, |g| g[j - s_]);
-            }
-            s += ws.y2[i] * w[i];
-        }
-        store_diag(&s, c, n, &mut grad, hess);
-        for b in c + 1..nc {
-            off_pass(f, x, c, b, ws);
-            let mut s = Hyper::from_re(0.0);
-            for i in 0..m {
-                s += ws.yh[i] * w[i];
-            }
-            store_off(&s, c, b, n, hess);
-        }
+    grad.resize(n, 0.0);
+    match lanes_per_pass(n) {
+        1 => weighted_lanes(f, x, w, value, jac, hess, &mut grad, &mut ws.l1),
+        2 => weighted_lanes(f, x, w, value, jac, hess, &mut grad, &mut ws.l2),
+        3 => weighted_lanes(f, x, w, value, jac, hess, &mut grad, &mut ws.l3),
+        4 => weighted_lanes(f, x, w, value, jac, hess, &mut grad, &mut ws.l4),
+        5 => weighted_lanes(f, x, w, value, jac, hess, &mut grad, &mut ws.l5),
+        6 => weighted_lanes(f, x, w, value, jac, hess, &mut grad, &mut ws.l6),
+        7 => weighted_lanes(f, x, w, value, jac, hess, &mut grad, &mut ws.l7),
+        _ => weighted_lanes(f, x, w, value, jac, hess, &mut grad, &mut ws.l8),
     }
     ws.grad = grad;
+}
+
+/// [`hessian_weighted`] in passes of `L` directions: one second-order pass
+/// per block of directions and one hyper-dual pass per pair of blocks.
+#[allow(clippy::too_many_arguments)]
+fn weighted_lanes<F: VectorFunction + ?Sized, const L: usize>(
+    f: &F,
+    x: &[f64],
+    w: &[f64],
+    value: &mut [f64],
+    jac: &mut DMatrix<f64>,
+    hess: &mut DMatrix<f64>,
+    grad: &mut [f64],
+    lw: &mut SecondLanes<L>,
+) {
+    let (n, m) = (x.len(), value.len());
+    lw.fit(n, m);
+    let nc = n.div_ceil(L).max(1);
+    for c in 0..nc {
+        let sc = c * L;
+        diag_pass(f, x, sc, lw);
+        let mut s = Dual2SVec::<f64, L>::from_re(0.0);
+        for i in 0..m {
+            value[i] = lw.y2[i].re;
+            for j in sc..(sc + L).min(n) {
+                jac[(i, j)] = lw.y2[i].v1.0.as_ref().map_or(0.0, |g| g[j - sc]);
+            }
+            s += lw.y2[i] * w[i];
+        }
+        store_diag(&s, sc, n, grad, hess);
+        for b in c + 1..nc {
+            off_pass(f, x, sc, b * L, lw);
+            let mut s = HyperDualSVec64::<L, L>::from_re(0.0);
+            for i in 0..m {
+                s += lw.yh[i] * w[i];
+            }
+            store_off(&s, sc, b * L, n, hess);
+        }
+    }
 }
 
 /// Adapts a [`ScalarFunction`] as a one-output [`VectorFunction`].
@@ -343,6 +412,51 @@ mod tests {
         hessian_weighted(&f, &x, &w, &mut val, &mut jac, &mut hw, &mut ws);
         let sum = &hess[0] * w[0] + &hess[1] * w[1] + &hess[2] * w[2];
         assert!((&hw - &sum).amax() < 1e-13);
+    }
+
+    /// The balanced passes (`lanes_per_pass`) agree with passes of eight
+    /// directions to rounding, for 3 to 20 inputs, and stay exactly
+    /// symmetric.
+    #[test]
+    fn balanced_weighted_hessians_match_eight_lane_passes() {
+        let w = [0.5, -2.0, 1.5];
+        for n in 3..=20usize {
+            let f = Poly(n);
+            let x = point(n);
+            let (mut v1, mut j1, mut h1) =
+                (vec![0.0; 3], DMatrix::zeros(3, n), DMatrix::zeros(n, n));
+            let (mut v8, mut j8, mut h8) =
+                (vec![0.0; 3], DMatrix::zeros(3, n), DMatrix::zeros(n, n));
+            hessian_weighted(
+                &f,
+                &x,
+                &w,
+                &mut v1,
+                &mut j1,
+                &mut h1,
+                &mut HessianWorkspace::new(),
+            );
+            let mut g8 = vec![0.0; n];
+            weighted_lanes(
+                &f,
+                &x,
+                &w,
+                &mut v8,
+                &mut j8,
+                &mut h8,
+                &mut g8,
+                &mut SecondLanes::<8>::default(),
+            );
+            assert_eq!(v1, v8, "n = {n}");
+            assert_eq!(j1, j8, "n = {n}");
+            let scale = 1.0 + h8.amax();
+            assert!(
+                (&h1 - &h8).amax() < 1e-14 * scale,
+                "n = {n}: {}",
+                (&h1 - &h8).amax()
+            );
+            assert_eq!(h1, h1.transpose(), "n = {n}");
+        }
     }
 
     struct Rosen;
