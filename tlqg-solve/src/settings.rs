@@ -59,7 +59,8 @@ pub struct Settings {
     /// paths into classes, so one start finds one local optimum: on
     /// paper-car at noise scale 0.1 and K = 40 the default guess ends at
     /// J = 0.9316 and a detour at 0.7983. Up to three solves; no effect
-    /// without a goal and a zone in the way. Read by
+    /// on a problem without a goal, without keep-out zones or whose model
+    /// has no planar position (there are no detour guesses then). Read by
     /// [`solve`](crate::solve) and [`solve_observed`](crate::solve_observed)
     /// only ([`solve_with`](crate::solve_with), and so replanning, solves
     /// from the one guess it is given). Default false (the detours are
