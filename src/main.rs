@@ -21,10 +21,15 @@ use tlqg_model::Dynamics;
 /// (`tlqg plan | head -1`) must not stop the work or panic: write errors
 /// are ignored.
 macro_rules! say {
-    ($($t:tt)*) => {{
-        use std::io::Write as _;
-        let _ = writeln!(std::io::stdout().lock(), $($t)*);
-    }};
+    ($($t:tt)*) => {
+        report(format_args!("{}\n", format_args!($($t)*)))
+    };
+}
+
+/// Writes `text` to standard output, ignoring write errors (see [`say`]).
+fn report(text: std::fmt::Arguments<'_>) {
+    use std::io::Write as _;
+    let _ = std::io::stdout().lock().write_fmt(text);
 }
 
 #[derive(Parser)]
@@ -589,14 +594,7 @@ where
         },
         delta,
     )?;
-    {
-        use std::io::Write as _;
-        let _ = write!(
-            std::io::stdout().lock(),
-            "{}",
-            tlqg::separation_table(&rows, delta)
-        );
-    }
+    report(format_args!("{}", tlqg::separation_table(&rows, delta)));
     let mut table = Vec::new();
     for r in &rows {
         let s = &r.stats;

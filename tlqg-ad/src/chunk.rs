@@ -23,9 +23,33 @@ pub fn n_chunks(n: usize) -> usize {
 /// The lane of global variable `var` in chunk `chunk`, if that chunk carries it.
 #[inline]
 pub fn lane_of(var: usize, chunk: usize) -> Option<usize> {
-    let start = chunk * CHUNK;
-    (var >= start && var < start + CHUNK).then(|| var - start)
+    lane_in::<CHUNK>(var, chunk * CHUNK)
 }
+
+/// The lane of `var` in a pass of `L` directions starting at variable `start`.
+#[inline]
+pub(crate) fn lane_in<const L: usize>(var: usize, start: usize) -> Option<usize> {
+    (var >= start && var < start + L).then(|| var - start)
+}
+
+/// `$f(args.., &mut $ws.lL)` with `L = lanes_per_pass($n)`: the workspaces
+/// hold one buffer set per lane width `l1..l8`, and each width has its own
+/// monomorphised pass engine.
+macro_rules! by_lanes {
+    ($n:expr, $ws:expr, $f:ident($($a:expr),*)) => {
+        match $crate::chunk::lanes_per_pass($n) {
+            1 => $f($($a,)* &mut $ws.l1),
+            2 => $f($($a,)* &mut $ws.l2),
+            3 => $f($($a,)* &mut $ws.l3),
+            4 => $f($($a,)* &mut $ws.l4),
+            5 => $f($($a,)* &mut $ws.l5),
+            6 => $f($($a,)* &mut $ws.l6),
+            7 => $f($($a,)* &mut $ws.l7),
+            _ => $f($($a,)* &mut $ws.l8),
+        }
+    };
+}
+pub(crate) use by_lanes;
 
 #[inline]
 fn seed_one(v: f64, var: usize, chunk: usize) -> Dual1 {
@@ -187,16 +211,7 @@ pub fn jacobian<F: VectorFunction + ?Sized>(
         value.len()
     );
     assert_eq!(jac.shape(), (m, n), "jacobian: jac has the wrong shape");
-    match lanes_per_pass(n) {
-        1 => jacobian_lanes(f, x, value, jac, &mut ws.l1),
-        2 => jacobian_lanes(f, x, value, jac, &mut ws.l2),
-        3 => jacobian_lanes(f, x, value, jac, &mut ws.l3),
-        4 => jacobian_lanes(f, x, value, jac, &mut ws.l4),
-        5 => jacobian_lanes(f, x, value, jac, &mut ws.l5),
-        6 => jacobian_lanes(f, x, value, jac, &mut ws.l6),
-        7 => jacobian_lanes(f, x, value, jac, &mut ws.l7),
-        _ => jacobian_lanes(f, x, value, jac, &mut ws.l8),
-    }
+    by_lanes!(n, ws, jacobian_lanes(f, x, value, jac));
 }
 
 /// [`jacobian`] in passes of `L` directions.
@@ -214,10 +229,9 @@ fn jacobian_lanes<F: VectorFunction + ?Sized, const L: usize>(
         let end = (start + L).min(n);
         for (var, (xd, &v)) in buf.x.iter_mut().zip(x).enumerate() {
             let d = DualSVec::from_re(v);
-            *xd = if (start..end).contains(&var) {
-                d.derivative(var - start)
-            } else {
-                d
+            *xd = match lane_in::<L>(var, start) {
+                Some(l) => d.derivative(l),
+                None => d,
             };
         }
         f.eval(&buf.x, &mut buf.y);

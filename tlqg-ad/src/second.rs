@@ -1,7 +1,7 @@
 //! Second-order forward differentiation: Hessians and derivatives of Jacobians.
 
 use crate::Scalar;
-use crate::chunk::{CHUNK, VectorFunction, lanes_per_pass, n_chunks};
+use crate::chunk::{CHUNK, VectorFunction, by_lanes, lane_in, n_chunks};
 use nalgebra::DMatrix;
 use num_dual::{Dual2SVec, HyperDualSVec64};
 
@@ -52,7 +52,6 @@ pub struct HessianWorkspace {
     l6: SecondLanes<6>,
     l7: SecondLanes<7>,
     l8: SecondLanes<8>,
-    grad: Vec<f64>,
 }
 
 impl HessianWorkspace {
@@ -60,12 +59,6 @@ impl HessianWorkspace {
     pub fn new() -> Self {
         Self::default()
     }
-}
-
-/// The lane of `var` in the pass whose directions start at `start`.
-#[inline]
-fn lane<const L: usize>(var: usize, start: usize) -> Option<usize> {
-    (var >= start && var < start + L).then(|| var - start)
 }
 
 /// One pass with the directions from `c` (a start index) on the diagonal block.
@@ -77,7 +70,7 @@ fn diag_pass<F: VectorFunction + ?Sized, const L: usize>(
 ) {
     for (var, (xd, &v)) in ws.x2.iter_mut().zip(x).enumerate() {
         let d = Dual2SVec::from_re(v);
-        *xd = match lane::<L>(var, c) {
+        *xd = match lane_in::<L>(var, c) {
             Some(l) => d.derivative(l),
             None => d,
         };
@@ -96,10 +89,10 @@ fn off_pass<F: VectorFunction + ?Sized, const L: usize>(
 ) {
     for (var, (xd, &v)) in ws.xh.iter_mut().zip(x).enumerate() {
         let mut d = HyperDualSVec64::from_re(v);
-        if let Some(l) = lane::<L>(var, a) {
+        if let Some(l) = lane_in::<L>(var, a) {
             d = d.derivative1(l);
         }
-        if let Some(l) = lane::<L>(var, b) {
+        if let Some(l) = lane_in::<L>(var, b) {
             d = d.derivative2(l);
         }
         *xd = d;
@@ -107,18 +100,25 @@ fn off_pass<F: VectorFunction + ?Sized, const L: usize>(
     f.eval(&ws.xh, &mut ws.yh);
 }
 
-/// Adds a diagonal-pass result (directions from `s`) into gradient row
-/// `grad` and Hessian `hess`.
-fn store_diag<const L: usize>(
+/// Writes a diagonal-pass result's first derivatives (directions from `s`)
+/// into Jacobian row `row` of `jac`.
+fn store_grad<const L: usize>(
     y: &Dual2SVec<f64, L>,
     s: usize,
     n: usize,
-    grad: &mut [f64],
-    hess: &mut DMatrix<f64>,
+    jac: &mut DMatrix<f64>,
+    row: usize,
 ) {
+    for j in s..(s + L).min(n) {
+        jac[(row, j)] = y.v1.0.as_ref().map_or(0.0, |g| g[j - s]);
+    }
+}
+
+/// Writes a diagonal-pass result's second derivatives (directions from `s`)
+/// into `hess`.
+fn store_diag<const L: usize>(y: &Dual2SVec<f64, L>, s: usize, n: usize, hess: &mut DMatrix<f64>) {
     let e = (s + L).min(n);
     for i in s..e {
-        grad[i] = y.v1.0.as_ref().map_or(0.0, |g| g[i - s]);
         for j in s..e {
             hess[(i, j)] = y.v2.0.as_ref().map_or(0.0, |h| h[(i - s, j - s)]);
         }
@@ -188,8 +188,6 @@ pub fn second_derivatives<F: VectorFunction + ?Sized>(
     for h in hess.iter() {
         assert_eq!(h.shape(), (n, n), "every hess[i] must be {n} x {n}");
     }
-    let mut grad = std::mem::take(&mut ws.grad);
-    grad.resize(n, 0.0);
     let lw = &mut ws.l8;
     lw.fit(n, m);
     let nc = n_chunks(n);
@@ -198,10 +196,8 @@ pub fn second_derivatives<F: VectorFunction + ?Sized>(
         diag_pass(f, x, sc, lw);
         for i in 0..m {
             value[i] = lw.y2[i].re;
-            store_diag(&lw.y2[i], sc, n, &mut grad, &mut hess[i]);
-            for (j, g) in grad.iter().enumerate().skip(sc).take(CHUNK) {
-                jac[(i, j)] = *g;
-            }
+            store_grad(&lw.y2[i], sc, n, jac, i);
+            store_diag(&lw.y2[i], sc, n, &mut hess[i]);
         }
         for b in c + 1..nc {
             off_pass(f, x, sc, b * CHUNK, lw);
@@ -210,12 +206,11 @@ pub fn second_derivatives<F: VectorFunction + ?Sized>(
             }
         }
     }
-    ws.grad = grad;
 }
 
 /// Value, Jacobian and the Hessian of the weighted sum `sum_i w_i f_i(x)`
 /// (a Lagrangian Hessian when `w` are multipliers), in passes of
-/// [`lanes_per_pass`]`(n)` directions (`c (c + 1) / 2` passes for
+/// [`lanes_per_pass`](crate::lanes_per_pass)`(n)` directions (`c (c + 1) / 2` passes for
 /// `c = n_chunks(n)` blocks).
 ///
 /// # Panics
@@ -234,24 +229,11 @@ pub fn hessian_weighted<F: VectorFunction + ?Sized>(
     let (n, m) = (f.n_in(), f.n_out());
     assert_eq!(w.len(), m, "w has length {} (it should be {m})", w.len());
     assert_eq!(hess.shape(), (n, n), "hess must be {n} x {n}");
-    let mut grad = std::mem::take(&mut ws.grad);
-    grad.resize(n, 0.0);
-    match lanes_per_pass(n) {
-        1 => weighted_lanes(f, x, w, value, jac, hess, &mut grad, &mut ws.l1),
-        2 => weighted_lanes(f, x, w, value, jac, hess, &mut grad, &mut ws.l2),
-        3 => weighted_lanes(f, x, w, value, jac, hess, &mut grad, &mut ws.l3),
-        4 => weighted_lanes(f, x, w, value, jac, hess, &mut grad, &mut ws.l4),
-        5 => weighted_lanes(f, x, w, value, jac, hess, &mut grad, &mut ws.l5),
-        6 => weighted_lanes(f, x, w, value, jac, hess, &mut grad, &mut ws.l6),
-        7 => weighted_lanes(f, x, w, value, jac, hess, &mut grad, &mut ws.l7),
-        _ => weighted_lanes(f, x, w, value, jac, hess, &mut grad, &mut ws.l8),
-    }
-    ws.grad = grad;
+    by_lanes!(n, ws, weighted_lanes(f, x, w, value, jac, hess));
 }
 
 /// [`hessian_weighted`] in passes of `L` directions: one second-order pass
 /// per block of directions and one hyper-dual pass per pair of blocks.
-#[allow(clippy::too_many_arguments)]
 fn weighted_lanes<F: VectorFunction + ?Sized, const L: usize>(
     f: &F,
     x: &[f64],
@@ -259,7 +241,6 @@ fn weighted_lanes<F: VectorFunction + ?Sized, const L: usize>(
     value: &mut [f64],
     jac: &mut DMatrix<f64>,
     hess: &mut DMatrix<f64>,
-    grad: &mut [f64],
     lw: &mut SecondLanes<L>,
 ) {
     let (n, m) = (x.len(), value.len());
@@ -271,12 +252,10 @@ fn weighted_lanes<F: VectorFunction + ?Sized, const L: usize>(
         let mut s = Dual2SVec::<f64, L>::from_re(0.0);
         for i in 0..m {
             value[i] = lw.y2[i].re;
-            for j in sc..(sc + L).min(n) {
-                jac[(i, j)] = lw.y2[i].v1.0.as_ref().map_or(0.0, |g| g[j - sc]);
-            }
+            store_grad(&lw.y2[i], sc, n, jac, i);
             s += lw.y2[i] * w[i];
         }
-        store_diag(&s, sc, n, grad, hess);
+        store_diag(&s, sc, n, hess);
         for b in c + 1..nc {
             off_pass(f, x, sc, b * L, lw);
             let mut s = HyperDualSVec64::<L, L>::from_re(0.0);
@@ -436,7 +415,6 @@ mod tests {
                 &mut h1,
                 &mut HessianWorkspace::new(),
             );
-            let mut g8 = vec![0.0; n];
             weighted_lanes(
                 &f,
                 &x,
@@ -444,7 +422,6 @@ mod tests {
                 &mut v8,
                 &mut j8,
                 &mut h8,
-                &mut g8,
                 &mut SecondLanes::<8>::default(),
             );
             assert_eq!(v1, v8, "n = {n}");
