@@ -218,6 +218,8 @@ where
         "converged": plan.status.is_converged(),
         "objective": plan.objective,
         "iterations": plan.iterations,
+        "attempts": plan.attempts,
+        "total_iterations": plan.total_iterations,
         "solve_time_s": plan.timings.total,
         "states": rows(&plan.states),
         "controls": rows(&plan.controls),
@@ -291,8 +293,16 @@ fn plot_err(e: tlqg::plot::PlotError) -> CliError {
 
 fn summary<const NX: usize, const NU: usize>(name: &str, plan: &Plan<NX, NU>) {
     let r = &plan.residuals;
+    let starts = if plan.attempts > 1 {
+        format!(
+            "; best of {} starts, {} iterations in all",
+            plan.attempts, plan.total_iterations
+        )
+    } else {
+        String::new()
+    };
     say!(
-        "{name}: {} (objective {:.7}, {} iterations, {:.3} s)",
+        "{name}: {} (objective {:.7}, {} iterations, {:.3} s{starts})",
         plan.status,
         plan.objective,
         plan.iterations,

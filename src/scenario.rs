@@ -48,6 +48,20 @@ pub struct ScenarioError {
 
 type S<T> = toml::Spanned<T>;
 
+/// An `[x, y]` pair in a file: exactly two numbers (a plain `[f64; 2]`
+/// would drop a third without a word).
+#[derive(Clone, Copy, Debug)]
+struct Xy([f64; 2]);
+
+impl<'de> Deserialize<'de> for Xy {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let v = Vec::<f64>::deserialize(d)?;
+        <[f64; 2]>::try_from(v.as_slice())
+            .map(Xy)
+            .map_err(|_| serde::de::Error::invalid_length(v.len(), &"two numbers [x, y]"))
+    }
+}
+
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct File {
@@ -83,8 +97,8 @@ struct NoiseSection {
 #[serde(deny_unknown_fields)]
 struct SensorSection {
     kind: S<String>,
-    landmarks: Option<S<Vec<[f64; 2]>>>,
-    light: Option<S<[f64; 2]>>,
+    landmarks: Option<S<Vec<Xy>>>,
+    light: Option<S<Xy>>,
     base_var: S<f64>,
     var_per_dist2: S<f64>,
 }
@@ -104,7 +118,7 @@ struct TaskSection {
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct KeepOutSection {
-    center: S<[f64; 2]>,
+    center: S<Xy>,
     radius: S<f64>,
     margin: Option<S<f64>>,
 }
@@ -229,7 +243,7 @@ pub fn parse(text: &str, source_name: &str) -> Result<Scenario, ScenarioError> {
     let file: File = toml::from_str(text).map_err(|e| {
         let line = e.span().map(|s| cx.line(&s)).unwrap_or(0);
         let message = e.message().trim().to_string();
-        let field = field_of_message(&message).unwrap_or_else(|| key_on_line(text, line));
+        let field = field_at(text, line, &message);
         ScenarioError {
             source_name: source_name.into(),
             line,
@@ -306,19 +320,74 @@ pub fn parse(text: &str, source_name: &str) -> Result<Scenario, ScenarioError> {
     }
 }
 
-/// The field a serde message is about, where it says (`unknown field `x``, `missing field `x``).
-fn field_of_message(message: &str) -> Option<String> {
-    message.split('`').nth(1).map(str::to_string)
-}
-
-/// The key assigned on a 1-based line (`key = value`), else `"syntax"`.
-fn key_on_line(text: &str, line: usize) -> String {
-    text.lines()
-        .nth(line.saturating_sub(1))
-        .and_then(|l| l.split_once('='))
-        .map(|(k, _)| k.trim().to_string())
-        .filter(|k| !k.is_empty() && !k.starts_with('#'))
-        .unwrap_or_else(|| "syntax".into())
+/// The field a parse error is about, as `table.key` (`sensors[1].kind`,
+/// `task.horizon`): the key a missing, unknown or duplicate field message
+/// names (in backticks), else the key assigned on the error's line (or the
+/// table whose header is on it), inside the table that holds that line.
+fn field_at(text: &str, line: usize, message: &str) -> String {
+    let named = [
+        "missing field",
+        "unknown field",
+        "duplicate field",
+        "duplicate key",
+    ]
+    .iter()
+    .any(|p| message.starts_with(p));
+    let header = |l: &str| -> Option<(bool, String)> {
+        let t = l.trim();
+        let array = t.starts_with("[[");
+        let name = t.strip_prefix('[')?.trim_start_matches('[');
+        let name = name.split(']').next()?.trim();
+        let valid = !name.is_empty()
+            && name
+                .chars()
+                .all(|c| c.is_alphanumeric() || "_-.\"".contains(c));
+        valid.then(|| (array, name.to_string()))
+    };
+    let mut table: Option<String> = None;
+    let mut counts: Vec<(String, usize)> = Vec::new();
+    let mut on_line: Option<&str> = None;
+    for (i, l) in text.lines().enumerate().take(line) {
+        if let Some((array, name)) = header(l) {
+            table = Some(if array {
+                let n = match counts.iter_mut().find(|(k, _)| *k == name) {
+                    Some((_, n)) => {
+                        *n += 1;
+                        *n
+                    }
+                    None => {
+                        counts.push((name.clone(), 0));
+                        0
+                    }
+                };
+                format!("{name}[{n}]")
+            } else {
+                name
+            });
+        }
+        if i + 1 == line {
+            on_line = Some(l);
+        }
+    }
+    let key = if named {
+        message.split('`').nth(1).map(str::to_string)
+    } else {
+        on_line
+            .filter(|l| header(l).is_none())
+            .and_then(|l| l.split_once('='))
+            .map(|(k, _)| k.trim().to_string())
+            .filter(|k| !k.is_empty() && !k.starts_with('#'))
+    };
+    // An unknown table: the error sits on its own header.
+    if named && on_line.and_then(header).map(|(_, n)| n) == key {
+        return key.unwrap_or_else(|| "syntax".into());
+    }
+    match (table, key) {
+        (Some(t), Some(k)) => format!("{t}.{k}"),
+        (Some(t), None) => t,
+        (None, Some(k)) => k,
+        (None, None) => "syntax".into(),
+    }
 }
 
 struct Cx<'a> {
@@ -506,7 +575,12 @@ where
                     MAX_LANDMARKS,
                     "landmarks per sensor",
                 )?;
-                if lm.get_ref().iter().flatten().any(|v| !v.is_finite()) {
+                if lm
+                    .get_ref()
+                    .iter()
+                    .flat_map(|p| p.0)
+                    .any(|v| !v.is_finite())
+                {
                     return Err(cx.err(
                         &lm.span(),
                         &field("landmarks"),
@@ -518,7 +592,8 @@ where
                     &field("light"),
                     "only position sensors have a light",
                 )?;
-                let rb = RangeBearing::new(lm.get_ref().clone(), base, per).with_heading(heading);
+                let rb = RangeBearing::new(lm.get_ref().iter().map(|p| p.0).collect(), base, per)
+                    .with_heading(heading);
                 sensors.push(ScenarioSensor::RangeBearing(rb));
             }
             "position" => {
@@ -529,7 +604,7 @@ where
                         "a position sensor needs a light = [x, y]",
                     ));
                 };
-                if light.get_ref().iter().any(|v| !v.is_finite()) {
+                if light.get_ref().0.iter().any(|v| !v.is_finite()) {
                     return Err(cx.err(
                         &light.span(),
                         &field("light"),
@@ -542,7 +617,7 @@ where
                     "only range_bearing sensors have landmarks",
                 )?;
                 sensors.push(ScenarioSensor::Position(PositionSensor::new(
-                    *light.get_ref(),
+                    light.get_ref().0,
                     base,
                     per,
                 )));
@@ -612,7 +687,7 @@ where
     for (j, z) in f.keep_out.iter().enumerate() {
         let zr = z.get_ref();
         let r = positive(cx, &format!("keep_out[{j}].radius"), &zr.radius)?;
-        if zr.center.get_ref().iter().any(|v| !v.is_finite()) {
+        if zr.center.get_ref().0.iter().any(|v| !v.is_finite()) {
             return Err(cx.err(
                 &zr.center.span(),
                 &format!("keep_out[{j}].center"),
@@ -623,7 +698,7 @@ where
             Some(v) => non_negative(cx, &format!("keep_out[{j}].margin"), v)?,
             None => 0.0,
         };
-        builder = builder.keep_out_with_margin(*zr.center.get_ref(), r, margin);
+        builder = builder.keep_out_with_margin(zr.center.get_ref().0, r, margin);
     }
     let problem = builder.build().map_err(|e| {
         let (span, field) = match &e {

@@ -105,12 +105,17 @@ fn simulate_writes_statistics() {
 #[test]
 fn malformed_scenarios_are_rejected_with_the_field_and_line() {
     let cases: &[(&str, &str, &str, &[&str])] = &[
-        ("syntax", "horizon = 40", "horizon = ", &[":23: horizon:"]),
+        (
+            "syntax",
+            "horizon = 40",
+            "horizon = ",
+            &[":23: task.horizon:"],
+        ),
         (
             "unknown field",
             "horizon = 40",
             "horizon = 40\nspeed = 3",
-            &["unknown field `speed`"],
+            &[":24: task.speed:", "unknown field `speed`"],
         ),
         (
             "wrong size",
@@ -182,7 +187,37 @@ fn malformed_scenarios_are_rejected_with_the_field_and_line() {
             "wrong type",
             "horizon = 40",
             "horizon = \"forty\"",
-            &[":23: horizon:", "invalid type"],
+            &[":23: task.horizon:", "invalid type"],
+        ),
+        (
+            "fractional horizon",
+            "horizon = 40",
+            "horizon = 40.5",
+            &[":23: task.horizon:", "invalid type: floating point `40.5`"],
+        ),
+        (
+            "a landmark with three coordinates",
+            "landmarks = [[1.2, 0.4], [4.0, 0.6]]",
+            "landmarks = [[1.2, 0.4], [4.0, 0.6, 1.0]]",
+            &[":15: sensors[0].landmarks:", "invalid length 3", "[x, y]"],
+        ),
+        (
+            "a zone centre with three coordinates",
+            "center = [2.4, 0.1]",
+            "center = [2.4, 0.1, 0.0]",
+            &[":28: keep_out[0].center:", "invalid length 3"],
+        ),
+        (
+            "a missing field",
+            "horizon = 40\n",
+            "",
+            &["task.horizon:", "missing field `horizon`"],
+        ),
+        (
+            "a misspelt table",
+            "[policy]",
+            "[polcy]",
+            &[":31: polcy:", "unknown field `polcy`"],
         ),
         (
             "multistart not a boolean",

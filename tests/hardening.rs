@@ -291,9 +291,11 @@ fn fuzzed_scenario_files_are_rejected_clearly_or_accepted() {
         })
         .unwrap();
     eprintln!("fuzz: {} of {n} files accepted", accepted.get());
-    // The generator reaches valid files too (not only syntax errors).
+    // The generator reaches valid files too (not only syntax errors): 1.7%
+    // of them (2.3% while `[x, y]` fields took three numbers and dropped
+    // the third).
     assert!(
-        accepted.get() > n / 50,
+        accepted.get() > n / 100,
         "{} of {n} accepted",
         accepted.get()
     );
@@ -446,6 +448,36 @@ fn a_landmark_on_the_path_is_reported_never_nan() {
     };
     let z = vec![0.0; Observation::<3>::nz(problem.model().sensor())];
     assert_eq!(ekf.update(&b, &z, 3).unwrap(), b);
+}
+
+/// A landmark at the same x as the robot (straight "above" or "below" it):
+/// the bearing's derivative is finite there (num-dual's own `atan2` gives
+/// NaN), the sensor Jacobian matches finite differences, and paper-car
+/// with such a landmark plans.
+#[test]
+fn a_landmark_level_with_the_robot_in_x_has_finite_derivatives() {
+    let rb = RangeBearing::new(vec![[2.0, 0.4], [2.0, -3.0]], 0.01, 0.1);
+    let x = paper_car::start();
+    tlqg::model::check::sensor(&rb, &x, &Default::default())
+        .ensure(1e-6)
+        .unwrap();
+    let model = BeliefModel::new(
+        Unicycle { dt: 0.1 },
+        rb,
+        Noise::diagonal(1.0, [0.01; 3], [0.01; 3]),
+    )
+    .unwrap();
+    let problem = Problem::builder(model, CostSum::paper(Matrix2::identity() * 0.02))
+        .horizon(40)
+        .start(x)
+        .goal(paper_car::goal(), 0.1)
+        .control_radius(1.5)
+        .keep_out([2.4, 0.1], 0.4)
+        .build()
+        .unwrap();
+    let plan = solve(&problem, &Settings::default()).unwrap();
+    assert!(plan.status.is_converged(), "{}", plan.status);
+    finite_plan(&plan).unwrap();
 }
 
 // -------------------------------------------------------- numerical stress

@@ -448,14 +448,16 @@ struct Attempts {
     ends: Vec<(String, f64)>,
     last_objective: f64,
     objectives: Vec<f64>,
+    iterations: Vec<usize>,
 }
 
 impl tlqg::solve::Observer for Attempts {
     fn iter(&mut self, r: &tlqg::solve::IterationRecord) {
         self.last_objective = r.objective;
     }
-    fn finish(&mut self, status: &str, _iterations: usize, time_s: f64) {
+    fn finish(&mut self, status: &str, iterations: usize, time_s: f64) {
         self.ends.push((status.to_string(), time_s));
+        self.iterations.push(iterations);
         self.objectives.push(self.last_objective);
     }
 }
@@ -486,6 +488,17 @@ fn multistart_keeps_the_best_local_optimum() {
     let (multi, three) = run(true);
     assert_eq!(one.ends.len(), 1, "{:?}", one.ends);
     assert_eq!(three.ends.len(), 3, "{:?}", three.ends);
+    // The plans count their starts and the iterations over all of them.
+    assert_eq!(
+        (single.attempts, single.total_iterations),
+        (1, single.iterations)
+    );
+    assert_eq!(multi.attempts, 3);
+    assert_eq!(
+        multi.total_iterations,
+        three.iterations.iter().sum::<usize>()
+    );
+    assert!(multi.total_iterations > multi.iterations);
     assert_eq!(single.status, Status::Converged, "{}", single.status);
     assert_eq!(multi.status, Status::Converged, "{}", multi.status);
     // The plan is the best attempt's (every attempt converges here).

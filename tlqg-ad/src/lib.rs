@@ -94,8 +94,110 @@ pub fn re<D: Scalar>(x: D) -> f64 {
     x.re()
 }
 
+/// `atan2(y, x)` (the angle of the point `(x, y)`) for any [`Scalar`],
+/// with exact derivatives of every order wherever `(x, y) != (0, 0)`.
+///
+/// Use it instead of `y.atan2(x)` in model code: num-dual differentiates
+/// `atan2` as `atan(y / x)`, whose derivative is NaN where `x = 0` (a
+/// landmark level with the robot in `x`) and loses its digits where `y / x`
+/// overflows. This is num-dual's `atan2` unless `|x| < 2^-30 |y|`; there it
+/// differentiates `sign(y) pi/2 - atan(x / y)`, the same function. (Only
+/// that narrow band: switching wherever `|x| < |y|` would change the last
+/// bits of every other bearing's derivatives too.) The value is
+/// `f64::atan2`'s.
+#[inline]
+pub fn atan2<D: Scalar>(y: D, x: D) -> D {
+    let (yr, xr) = (y.re(), x.re());
+    if xr.abs() >= yr.abs() * (-30f64).exp2() {
+        y.atan2(x)
+    } else {
+        let half = if yr > 0.0 {
+            std::f64::consts::FRAC_PI_2
+        } else {
+            -std::f64::consts::FRAC_PI_2
+        };
+        let v = D::from(half) - (x / y).atan();
+        // A constant shift: the value becomes f64's, the derivatives stay.
+        let shift = yr.atan2(xr) - v.re();
+        v + D::from(shift)
+    }
+}
+
 /// Lifts a constant into any [`Scalar`].
 #[inline]
 pub fn cst<D: Scalar>(x: f64) -> D {
     D::from(x)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::atan2;
+    use nalgebra::SVector;
+    use proptest::prelude::*;
+
+    /// Value, gradient and Hessian of `atan2` at `(x, y)` by nested duals,
+    /// against the closed forms (`d/dx = -y/r^2`, `d/dy = x/r^2`,
+    /// `d2/dx2 = 2xy/r^4 = -d2/dy2`, `d2/dxdy = (y^2 - x^2)/r^4`).
+    fn check(x: f64, y: f64) {
+        let (v, g, h) = num_dual::hessian(
+            |p: SVector<num_dual::Dual2Vec<f64, nalgebra::Const<2>>, 2>| atan2(p[1], p[0]),
+            &SVector::from([x, y]),
+        );
+        let r2 = x * x + y * y;
+        assert_eq!(v, y.atan2(x), "value at ({x}, {y})");
+        let tol = 1e-12 / r2.min(1.0).powi(2);
+        let want_g = [-y / r2, x / r2];
+        let want_h = [
+            [2.0 * x * y / (r2 * r2), (y * y - x * x) / (r2 * r2)],
+            [(y * y - x * x) / (r2 * r2), -2.0 * x * y / (r2 * r2)],
+        ];
+        for i in 0..2 {
+            assert!(
+                (g[i] - want_g[i]).abs() <= tol,
+                "gradient {i} at ({x}, {y}): {}",
+                g[i]
+            );
+            for j in 0..2 {
+                assert!(
+                    (h[(i, j)] - want_h[i][j]).abs() <= tol,
+                    "Hessian ({i}, {j}) at ({x}, {y}): {} vs {}",
+                    h[(i, j)],
+                    want_h[i][j]
+                );
+            }
+        }
+    }
+
+    /// num-dual's own `atan2` has a NaN derivative on the y axis; this one
+    /// does not, and agrees with the closed form on and off the axes.
+    #[test]
+    fn atan2_has_exact_derivatives_on_the_axes() {
+        for (x, y) in [
+            (0.0, 2.0),
+            (0.0, -0.5),
+            (3.0, 0.0),
+            (-1.0, 0.0),
+            (-1.0, -0.0),
+            (1e-300, 1.0),
+        ] {
+            check(x, y);
+        }
+        let (_, g, _) = num_dual::hessian(
+            |p: SVector<num_dual::Dual2Vec<f64, nalgebra::Const<2>>, 2>| {
+                num_dual::DualNum::atan2(&p[1], p[0])
+            },
+            &SVector::from([0.0, 2.0]),
+        );
+        assert!(
+            g[0].is_nan(),
+            "num-dual fixed its atan2: this wrapper may go"
+        );
+    }
+
+    proptest! {
+        #[test]
+        fn atan2_matches_the_closed_form(a in -3.2f64..3.2, r in 0.01f64..100.0) {
+            check(r * a.cos(), r * a.sin());
+        }
+    }
 }

@@ -18,7 +18,8 @@ pub trait Observation<const NX: usize> {
     /// Number of measurement components `nz`.
     fn nz(&self) -> usize;
 
-    /// Measurement component `i < nz` of `h(x)`.
+    /// Measurement component `i < nz` of `h(x)`. (For bearings use
+    /// [`tlqg_ad::atan2`], whose derivatives are exact where `x = 0`.)
     fn measure<D: Scalar>(&self, i: usize, x: &SVector<D, NX>) -> D;
 
     /// Noise variance of component `i` at `x`: entry `(i, i)` of `Sigma_v(x)`
@@ -149,7 +150,7 @@ impl<const NX: usize> Observation<NX> for RangeBearing {
         if i.is_multiple_of(2) {
             (dx * dx + dy * dy).sqrt()
         } else {
-            let b = dy.atan2(dx);
+            let b = tlqg_ad::atan2(dy, dx);
             match self.heading {
                 Some(h) => b - x[h],
                 None => b,

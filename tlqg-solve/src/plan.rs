@@ -172,6 +172,13 @@ pub struct Plan<const NX: usize, const NU: usize> {
     /// SQP iterations of the attempt that gave this plan (see
     /// [`solve`](crate::solve) for its retries).
     pub iterations: usize,
+    /// How many starts [`solve`](crate::solve) tried for this result: 1
+    /// when the default guess converged (without
+    /// [`Settings::multistart`](crate::Settings::multistart)), up to 6 with
+    /// its retries.
+    pub attempts: usize,
+    /// SQP iterations over all those attempts.
+    pub total_iterations: usize,
     /// `x^p_0 .. x^p_K`.
     pub states: Vec<SVector<f64, NX>>,
     /// `u^p_0 .. u^p_{K-1}`.

@@ -59,7 +59,8 @@ pub enum InitialGuess<'a, const NX: usize, const NU: usize> {
 /// the worse choice in general): up to six attempts, all within
 /// `settings.max_time`. It returns the best plan: converged, then
 /// feasible (both by the lowest objective), then the rest (by the
-/// smallest constraint violation). With [`Settings::multistart`] it tries
+/// smallest constraint violation), with [`Plan::attempts`] and
+/// [`Plan::total_iterations`] counting the starts. With [`Settings::multistart`] it tries
 /// the detour guesses even when the default guess converges, and returns
 /// the best of the converged plans. The subproblems go to [`IpmBackend`] (with Clarabel
 /// as its fallback); [`solve_observed`] takes any backend.
@@ -114,6 +115,7 @@ where
         .map_while(|side| detour_guess(problem, side))
         .filter_map(|path| track(problem, &path))
         .collect();
+    let (mut attempts, mut total_iterations) = (1, first.iterations);
     let mut best = first;
     for feedback in [true, false] {
         let mut guesses: Vec<InitialGuess<'_, NX, NU>> = Vec::new();
@@ -132,6 +134,8 @@ where
             let Ok(plan) = attempt(problem, settings, guess, observer, backend, feedback) else {
                 continue;
             };
+            attempts += 1;
+            total_iterations += plan.iterations;
             if rank(&plan, settings) > rank(&best, settings) {
                 best = plan;
             }
@@ -141,6 +145,8 @@ where
         }
     }
     best.timings.total = t0.elapsed().as_secs_f64();
+    best.attempts = attempts;
+    best.total_iterations = total_iterations;
     Ok(best)
 }
 
@@ -2024,6 +2030,8 @@ where
             status,
             objective: self.meas.objective,
             iterations,
+            attempts: 1,
+            total_iterations: iterations,
             states: self.it.x.clone(),
             controls: self.it.u.clone(),
             covariances: self.it.p.clone(),
