@@ -231,6 +231,7 @@ where
             "goal_margin": r.goal_margin,
             "control_margin": r.control_margin,
             "keep_out_margin": r.keep_out_margin,
+            "keep_out_segment_margin": r.keep_out_segment_margin,
             "primal_inf": r.primal_inf,
             "dual_inf": r.dual_inf,
             "compl": r.compl,
@@ -291,7 +292,11 @@ fn plot_err(e: tlqg::plot::PlotError) -> CliError {
     }
 }
 
-fn summary<const NX: usize, const NU: usize>(name: &str, plan: &Plan<NX, NU>) {
+fn summary<const NX: usize, const NU: usize>(
+    name: &str,
+    plan: &Plan<NX, NU>,
+    zones: &[tlqg::solve::KeepOut],
+) {
     let r = &plan.residuals;
     let starts = if plan.attempts > 1 {
         format!(
@@ -332,6 +337,16 @@ fn summary<const NX: usize, const NU: usize>(name: &str, plan: &Plan<NX, NU>) {
         r.dual_inf,
         r.compl
     );
+    // Chords between planned positions on a zone's edge always dip into
+    // it a little (their sagitta); say so only beyond 1% of the radius.
+    for ((j, &m), z) in r.keep_out_segment_margin.iter().enumerate().zip(zones) {
+        if m < -0.01 * z.radius {
+            say!(
+                "note: a straight segment between two planned positions passes {:.2e} inside keep-out zone {j} (zones are kept at the planned positions only: a smaller dt or a zone margin keeps the segments out too)",
+                -m
+            );
+        }
+    }
 }
 
 fn cmd_plan<M, const NX: usize, const NU: usize>(
@@ -378,7 +393,7 @@ where
         &h.iter().map(|r| r.dual_inf).collect::<Vec<_>>(),
     )
     .map_err(plot_err)?;
-    summary(&b.name, &plan);
+    summary(&b.name, &plan, b.problem.keep_out());
     say!("wrote {}, plan.svg, convergence.svg", path.display());
     Ok(if plan.status.is_converged() { 0 } else { 1 })
 }
@@ -398,7 +413,7 @@ where
     }
     let seed = seed.unwrap_or(b.seed);
     let plan = plan_of(b, false)?;
-    summary(&b.name, &plan);
+    summary(&b.name, &plan, b.problem.keep_out());
     let policy = Policy::for_plan(
         b.problem.model().dynamics(),
         &plan,

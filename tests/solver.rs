@@ -297,6 +297,83 @@ fn goal_inside_a_keep_out_zone_is_locally_infeasible() {
     assert!(plan.states.iter().all(|x| x.iter().all(|v| v.is_finite())));
 }
 
+/// A double integrator asked to travel 1.5 and stop in 2 s with |a| <= 1
+/// (the most it can do rest to rest is a T^2 / 4 = 1): the reach check
+/// (which ignores the goal's velocity) lets it through, and the solve ends
+/// locally infeasible with the remaining violation, not with the failed
+/// subproblems that the growing multipliers cause. The violation left is
+/// below 0.4 (1.5 - 1 - 0.1, stopping at 1) since the ball is over the whole
+/// state and arriving with some speed gets closer, and above 0.2.
+#[test]
+fn an_unreachable_rest_to_rest_goal_is_locally_infeasible() {
+    use nalgebra::Vector4;
+    use tlqg::model::{DoubleIntegrator, PositionSensor};
+    let model = tlqg::model::BeliefModel::new(
+        DoubleIntegrator { dt: 0.1 },
+        PositionSensor::new([1.0, 1.0], 0.01, 0.1),
+        tlqg::model::Noise::diagonal(1.0, [0.01; 4], [0.01; 4]),
+    )
+    .unwrap();
+    let problem = Problem::builder(model, CostSum::paper(Matrix2::identity() * 0.05))
+        .horizon(20)
+        .start(Vector4::zeros())
+        .goal(Vector4::new(1.5, 0.0, 0.0, 0.0), 0.1)
+        .control_radius(1.0)
+        .build()
+        .unwrap();
+    let plan = solve(&problem, &Settings::default()).unwrap();
+    match &plan.status {
+        Status::LocallyInfeasible(v) => {
+            let text = plan.status.to_string();
+            assert!(text.contains("goal ball violated"), "{text}");
+            assert!(v.iter().all(|x| x.amount > 0.2 && x.amount < 0.4), "{text}");
+        }
+        s => panic!("expected locally infeasible, got {s}"),
+    }
+    assert!(plan.states.iter().all(|x| x.iter().all(|v| v.is_finite())));
+}
+
+/// With a coarse step (a point robot, dt = 1, K = 3) the plan hops over a
+/// zone on the straight line: every planned position keeps out, but a
+/// segment between two of them cuts through. The residuals say so, and
+/// the segment margin matches one computed here from the states.
+#[test]
+fn segment_margins_show_a_plan_that_hops_over_a_zone() {
+    use tlqg::model::{Point, PositionSensor};
+    let model = tlqg::model::BeliefModel::new(
+        Point { dt: 1.0 },
+        PositionSensor::new([2.0, 1.0], 0.01, 0.1),
+        tlqg::model::Noise::diagonal(1.0, [0.01; 2], [0.01; 2]),
+    )
+    .unwrap();
+    let problem = Problem::builder(model, CostSum::paper(Matrix2::identity() * 0.05))
+        .horizon(3)
+        .start(Vector2::zeros())
+        .goal(Vector2::new(4.0, 0.0), 0.1)
+        .control_radius(2.0)
+        .keep_out([2.0, 0.0], 0.3)
+        .build()
+        .unwrap();
+    let plan = solve(&problem, &Settings::default()).unwrap();
+    assert!(plan.status.is_converged(), "{}", plan.status);
+    let r = &plan.residuals;
+    assert!(r.keep_out_margin[0].iter().all(|&m| m > 0.1), "{r:?}");
+    let mut least = f64::INFINITY;
+    for w in plan.states.windows(2) {
+        // Sample the segment finely: the closest sample is within 1e-4.
+        for i in 0..=10_000 {
+            let p = w[0] + (w[1] - w[0]) * (i as f64 / 10_000.0);
+            least = least.min((p[0] - 2.0).hypot(p[1]) - 0.3);
+        }
+    }
+    assert!(least < -0.05, "the plan does not cut the zone: {least}");
+    assert!(
+        (r.keep_out_segment_margin[0] - least).abs() < 1e-3,
+        "{} vs {least}",
+        r.keep_out_segment_margin[0]
+    );
+}
+
 /// A unicycle whose motion model breaks down (returns NaN) right of x = 2.6.
 #[derive(Clone)]
 struct Broken;

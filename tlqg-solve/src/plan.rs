@@ -123,6 +123,12 @@ pub struct Residuals {
     pub control_margin: Vec<f64>,
     /// `|p(x_t) - o_j| - rho_j` for zone `j`, `t = 1..K` (index `t - 1`).
     pub keep_out_margin: Vec<Vec<f64>>,
+    /// Per zone `j`, the least `dist(o_j, segment) - rho_j` over the straight
+    /// segments `p(x_{t-1}) -> p(x_t)`, `t = 1..K`, against the zone's true
+    /// radius. Informational: zones are constraints at the planned
+    /// positions only, so with a coarse `dt` a segment can cut a zone
+    /// (negative) while every planned position keeps out of it.
+    pub keep_out_segment_margin: Vec<f64>,
     /// Largest violation of any constraint (0 when all hold).
     pub primal_inf: f64,
     /// Largest entry of the Lagrangian gradient.

@@ -17,6 +17,9 @@ use tlqg_model::check::DynamicsFn;
 use tlqg_model::sym::{pack, sym_len};
 use tlqg_model::{Cost, Dynamics, ModelError, Observation, StageTaylor};
 
+/// Iterations without a fall in the violation after which a failed
+/// subproblem means local infeasibility (see `Sqp::diagnose`).
+const INFEASIBLE_WINDOW: usize = 5;
 /// Growth of the control-block shift `mu` when the Riccati sweep fails
 /// while the iterate is infeasible.
 const MU_GROWTH: f64 = 10.0;
@@ -1639,7 +1642,7 @@ where
             let sol = match solved {
                 Ok(v) => v,
                 Err(s) => {
-                    status = s;
+                    status = self.diagnose(s, set);
                     self.push_record(rec, observer);
                     break;
                 }
@@ -1649,8 +1652,11 @@ where
             match &sol.status {
                 QpStatus::Solved | QpStatus::AlmostSolved => {}
                 QpStatus::Infeasible => {
-                    status = Status::SubproblemFailed(
-                        "the conic subproblem is infeasible or unbounded".into(),
+                    status = self.diagnose(
+                        Status::SubproblemFailed(
+                            "the conic subproblem is infeasible or unbounded".into(),
+                        ),
+                        set,
                     );
                     self.push_record(rec, observer);
                     break;
@@ -1662,7 +1668,7 @@ where
                         iters += 1;
                         continue;
                     }
-                    status = Status::SubproblemFailed(why.clone());
+                    status = self.diagnose(Status::SubproblemFailed(why.clone()), set);
                     self.push_record(rec, observer);
                     break;
                 }
@@ -1879,6 +1885,24 @@ where
         self.finish(status, iters, observer)
     }
 
+    /// A failed subproblem at an infeasible point where the violation has
+    /// not fallen over the last [`INFEASIBLE_WINDOW`] iterations is the
+    /// symptom, not the cause: the multipliers grow without bound at a
+    /// local minimiser of the violation, and the subproblems degrade with
+    /// them. That is reported as [`Status::LocallyInfeasible`], with the
+    /// violated constraints; any other failure stays as it is.
+    fn diagnose(&self, failure: Status, set: &Settings) -> Status {
+        let h = &self.history;
+        let stuck = self.meas.primal_inf > set.tol_primal
+            && h.len() >= INFEASIBLE_WINDOW
+            && self.meas.primal_inf > 0.999 * h[h.len() - INFEASIBLE_WINDOW].primal_inf;
+        if stuck && matches!(failure, Status::SubproblemFailed(_)) {
+            Status::LocallyInfeasible(violations(self.prob, &self.lay, &self.it))
+        } else {
+            failure
+        }
+    }
+
     /// The current iterate, its multipliers and the iteration count, saved.
     fn certified(&self, iters: usize) -> Certified<NX, NU> {
         Certified {
@@ -2042,6 +2066,18 @@ where
             timings: self.timings.clone(),
         }
     }
+}
+
+/// Distance from `o` to the segment `a -> b` in the plane.
+fn segment_distance(o: [f64; 2], a: [f64; 2], b: [f64; 2]) -> f64 {
+    let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+    let len2 = dx * dx + dy * dy;
+    let s = if len2 > 0.0 {
+        (((o[0] - a[0]) * dx + (o[1] - a[1]) * dy) / len2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    (a[0] + s * dx - o[0]).hypot(a[1] + s * dy - o[1])
 }
 
 /// The natural size of each control component (see `Sqp::control_scale`).
@@ -2232,6 +2268,18 @@ where
                             - z.planned_radius()
                     })
                     .collect()
+            })
+            .collect();
+        r.keep_out_segment_margin = prob
+            .keep_out
+            .iter()
+            .map(|z| {
+                (1..=k)
+                    .map(|t| {
+                        let p = |x: &SVector<f64, NX>| [x[ix], x[iy]];
+                        segment_distance(z.center, p(&it.x[t - 1]), p(&it.x[t])) - z.radius
+                    })
+                    .fold(f64::INFINITY, f64::min)
             })
             .collect();
     }
