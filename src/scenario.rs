@@ -345,21 +345,16 @@ fn field_at(text: &str, line: usize, message: &str) -> String {
         valid.then(|| (array, name.to_string()))
     };
     let mut table: Option<String> = None;
-    let mut counts: Vec<(String, usize)> = Vec::new();
+    let mut counts: std::collections::HashMap<String, usize> = Default::default();
     let mut on_line: Option<&str> = None;
     for (i, l) in text.lines().enumerate().take(line) {
         if let Some((array, name)) = header(l) {
             table = Some(if array {
-                let n = match counts.iter_mut().find(|(k, _)| *k == name) {
-                    Some((_, n)) => {
-                        *n += 1;
-                        *n
-                    }
-                    None => {
-                        counts.push((name.clone(), 0));
-                        0
-                    }
-                };
+                // The index of this `[[name]]` among those above.
+                let n = counts
+                    .entry(name.clone())
+                    .and_modify(|n| *n += 1)
+                    .or_insert(0);
                 format!("{name}[{n}]")
             } else {
                 name

@@ -282,19 +282,25 @@ fn goal_inside_a_keep_out_zone_is_locally_infeasible() {
         },
     )
     .unwrap();
+    let (v, text) = locally_infeasible(&plan);
+    assert!(!v.is_empty());
+    assert!(
+        text.contains("goal ball") || text.contains("keep-out zone 0"),
+        "{text}"
+    );
+    assert!(v.iter().all(|x| x.amount > 1e-3), "{text}");
+}
+
+/// The violations and the message of a plan that must have ended locally
+/// infeasible, with finite states.
+fn locally_infeasible<const NX: usize, const NU: usize>(
+    plan: &Plan<NX, NU>,
+) -> (&[tlqg::solve::Violation], String) {
+    assert!(plan.states.iter().all(|x| x.iter().all(|v| v.is_finite())));
     match &plan.status {
-        Status::LocallyInfeasible(v) => {
-            assert!(!v.is_empty());
-            let text = plan.status.to_string();
-            assert!(
-                text.contains("goal ball") || text.contains("keep-out zone 0"),
-                "{text}"
-            );
-            assert!(v.iter().all(|x| x.amount > 1e-3), "{text}");
-        }
+        Status::LocallyInfeasible(v) => (v, plan.status.to_string()),
         s => panic!("expected locally infeasible, got {s}"),
     }
-    assert!(plan.states.iter().all(|x| x.iter().all(|v| v.is_finite())));
 }
 
 /// A double integrator asked to travel 1.5 and stop in 2 s with |a| <= 1
@@ -322,15 +328,9 @@ fn an_unreachable_rest_to_rest_goal_is_locally_infeasible() {
         .build()
         .unwrap();
     let plan = solve(&problem, &Settings::default()).unwrap();
-    match &plan.status {
-        Status::LocallyInfeasible(v) => {
-            let text = plan.status.to_string();
-            assert!(text.contains("goal ball violated"), "{text}");
-            assert!(v.iter().all(|x| x.amount > 0.2 && x.amount < 0.4), "{text}");
-        }
-        s => panic!("expected locally infeasible, got {s}"),
-    }
-    assert!(plan.states.iter().all(|x| x.iter().all(|v| v.is_finite())));
+    let (v, text) = locally_infeasible(&plan);
+    assert!(text.contains("goal ball violated"), "{text}");
+    assert!(v.iter().all(|x| x.amount > 0.2 && x.amount < 0.4), "{text}");
 }
 
 /// With a coarse step (a point robot, dt = 1, K = 3) the plan hops over a

@@ -107,8 +107,10 @@ pub fn re<D: Scalar>(x: D) -> f64 {
 /// `f64::atan2`'s.
 #[inline]
 pub fn atan2<D: Scalar>(y: D, x: D) -> D {
+    /// `2^-30`: below `|x| / |y|` this, the other formula.
+    const AXIS_BAND: f64 = 1.0 / (1u64 << 30) as f64;
     let (yr, xr) = (y.re(), x.re());
-    if xr.abs() >= yr.abs() * (-30f64).exp2() {
+    if xr.abs() >= yr.abs() * AXIS_BAND {
         y.atan2(x)
     } else {
         let half = if yr > 0.0 {

@@ -2258,30 +2258,20 @@ where
         r.control_margin = it.u.iter().map(|u| ru - u.norm()).collect();
     }
     if let Some((ix, iy)) = prob.position {
-        r.keep_out_margin = prob
-            .keep_out
-            .iter()
-            .map(|z| {
-                (1..=k)
-                    .map(|t| {
-                        (it.x[t][ix] - z.center[0]).hypot(it.x[t][iy] - z.center[1])
-                            - z.planned_radius()
-                    })
-                    .collect()
-            })
-            .collect();
-        r.keep_out_segment_margin = prob
-            .keep_out
-            .iter()
-            .map(|z| {
-                (1..=k)
-                    .map(|t| {
-                        let p = |x: &SVector<f64, NX>| [x[ix], x[iy]];
-                        segment_distance(z.center, p(&it.x[t - 1]), p(&it.x[t])) - z.radius
-                    })
-                    .fold(f64::INFINITY, f64::min)
-            })
-            .collect();
+        let pos: Vec<[f64; 2]> = it.x.iter().map(|x| [x[ix], x[iy]]).collect();
+        for z in &prob.keep_out {
+            r.keep_out_margin.push(
+                pos[1..]
+                    .iter()
+                    .map(|p| (p[0] - z.center[0]).hypot(p[1] - z.center[1]) - z.planned_radius())
+                    .collect(),
+            );
+            r.keep_out_segment_margin.push(
+                pos.windows(2)
+                    .map(|w| segment_distance(z.center, w[0], w[1]) - z.radius)
+                    .fold(f64::INFINITY, f64::min),
+            );
+        }
     }
     r.primal_inf = measure(prob, lay, it).primal_inf.max(r.covariance);
     r
