@@ -20,6 +20,9 @@ pub(crate) struct Ldl {
     lp: Vec<usize>,
     li: Vec<usize>,
     lx: Vec<f64>,
+    /// The same values row by row (`lrow[q]` is row `k`'s entry in column
+    /// `rcol[q]`), for the forward solve.
+    lrow: Vec<f64>,
     d: Vec<f64>,
     /// `1 / d`, so that each entry of `L` costs a multiplication.
     dinv: Vec<f64>,
@@ -99,6 +102,7 @@ impl Ldl {
             col_ptr: col_ptr.to_vec(),
             row_idx: row_idx.to_vec(),
             lx: vec![0.0; lp[n]],
+            lrow: vec![0.0; rcol.len()],
             lp,
             li,
             d: vec![0.0; n],
@@ -131,6 +135,7 @@ impl Ldl {
             lp,
             li,
             lx,
+            lrow,
             d,
             dinv,
             rp,
@@ -156,7 +161,11 @@ impl Ldl {
                 }
             }
             let (q0, q1) = (rp[k], rp[k + 1]);
-            for (&i, &end) in rcol[q0..q1].iter().zip(&rpos[q0..q1]) {
+            for ((&i, &end), lr) in rcol[q0..q1]
+                .iter()
+                .zip(&rpos[q0..q1])
+                .zip(&mut lrow[q0..q1])
+            {
                 // SAFETY: `Ldl::new` builds `rcol` with column indices
                 // `i < k < n` (`y`, `lp`, `dinv` have at least `n` entries)
                 // and `rpos` with positions `end < lx.len()`.
@@ -197,6 +206,7 @@ impl Ldl {
                 unsafe {
                     *lx.get_unchecked_mut(end) = lki;
                 }
+                *lr = lki;
                 dk -= yi * lki;
             }
             let s = f64::from(signs[k]);
@@ -226,18 +236,22 @@ impl Ldl {
             n,
             "Ldl::solve: right-hand side of the wrong length"
         );
-        for i in 0..n {
-            let bi = b[i];
-            if bi != 0.0 {
-                let (lo, hi) = (self.lp[i], self.lp[i + 1]);
-                for q in lo..hi {
-                    // SAFETY: see `solve`'s assertion; `q < lp[n] = li.len()`.
-                    unsafe {
-                        let r = *self.li.get_unchecked(q);
-                        *b.get_unchecked_mut(r) -= *self.lx.get_unchecked(q) * bi;
-                    }
+        // Forward, row by row: each row's products are subtracted in
+        // ascending column order, as a column-by-column sweep would, but
+        // into one accumulator instead of stores to scattered rows.
+        for k in 0..n {
+            let (lo, hi) = (self.rp[k], self.rp[k + 1]);
+            let mut acc = b[k];
+            for q in lo..hi {
+                // SAFETY: see `solve`'s assertion; `Ldl::new` builds `rcol`
+                // with column indices below `n` and `rp[n] = rcol.len() =
+                // lrow.len()`.
+                unsafe {
+                    acc -=
+                        *self.lrow.get_unchecked(q) * *b.get_unchecked(*self.rcol.get_unchecked(q));
                 }
             }
+            b[k] = acc;
         }
         for (bi, &di) in b.iter_mut().zip(&self.dinv) {
             *bi *= di;
