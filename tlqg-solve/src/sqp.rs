@@ -880,7 +880,12 @@ where
             // subproblem so ill-conditioned that its multipliers no longer
             // certify the KKT conditions (measured: eps 1e-3 and 1e-2 stalled
             // uncapped, converge capped).
-            let rho = 10.0 * (1.0 + windows[t - 1].amax()).min(RHO_CAP);
+            // (Computed at the stage's first active row only: the scan of
+            // the window is the costly part of this loop.)
+            let mut rho_cell = None;
+            let mut rho = || {
+                *rho_cell.get_or_insert_with(|| 10.0 * (1.0 + windows[t - 1].amax()).min(RHO_CAP))
+            };
             for j in 0..l.nk {
                 let g = c.oval[1 + j];
                 if active(self.y[l.keep_row(t, j)]) && g >= -NEAR {
@@ -890,7 +895,7 @@ where
                     augs.push(Aug::Row {
                         row: l.keep_row(t, j),
                         t,
-                        rho,
+                        rho: rho(),
                         g,
                         a,
                     });
@@ -908,7 +913,7 @@ where
                     augs.push(Aug::Row {
                         row: l.user_row(t, i),
                         t,
-                        rho,
+                        rho: rho(),
                         g,
                         a,
                     });
@@ -924,7 +929,7 @@ where
                     augs.push(Aug::Row {
                         row: l.bx_row(t, idx),
                         t,
-                        rho,
+                        rho: rho(),
                         g,
                         a: vec![(l.col_x(t) + i, xo + i, s)],
                     });
@@ -941,7 +946,7 @@ where
                     augs.push(Aug::Row {
                         row: l.bu_row(t, idx),
                         t,
-                        rho,
+                        rho: rho(),
                         g,
                         a: vec![(l.col_u(t) + i, uo + i, s)],
                     });
@@ -1135,6 +1140,7 @@ where
             m: DMatrix::zeros(ns, ns),
             mf: DMatrix::zeros(ns, nz),
             mc: vec![0.0; ns],
+            ft: vec![0.0; ns * nz],
             q: DMatrix::zeros(nz, nz),
             lin: vec![0.0; nz],
         };
@@ -1192,27 +1198,47 @@ where
                     ws.m[(i, j)] = w[(nz + i, nz + j)] + v[(i, j)];
                 }
             }
-            // mf = M F, mc = M cbar.
-            for j in 0..nz {
-                for i in 0..ns {
-                    let mut acc = 0.0;
+            // mf = M F, mc = M cbar. (Column by column, each column a sum
+            // over k in ascending order, as a dot product per entry would
+            // be, but with the entries of a column updated together.)
+            {
+                let (mm, ff, mf) = (ws.m.as_slice(), f.as_slice(), ws.mf.as_mut_slice());
+                for j in 0..nz {
+                    let col = &mut mf[j * ns..(j + 1) * ns];
+                    col.fill(0.0);
                     for k in 0..ns {
-                        acc += ws.m[(i, k)] * f[(k, j)];
+                        let fkj = ff[k + j * ns];
+                        for (o, &mik) in col.iter_mut().zip(&mm[k * ns..(k + 1) * ns]) {
+                            *o += mik * fkj;
+                        }
                     }
-                    ws.mf[(i, j)] = acc;
                 }
             }
             for i in 0..ns {
                 ws.mc[i] = (0..ns).map(|k| ws.m[(i, k)] * cbar[k]).sum();
             }
-            for j in 0..nz {
+            // ft = F^T (row k of F contiguous).
+            for k in 0..ns {
                 for i in 0..nz {
-                    let mut acc = w[(i, j)];
+                    ws.ft[k * nz + i] = f[(k, i)];
+                }
+            }
+            let nwin = w.nrows();
+            for j in 0..nz {
+                {
+                    // Q[:, j] = W11[:, j] + sum_k (W12[:, k] F[k, j] + F[k, :]^T (W21[k, j] + MF[k, j])).
+                    let (wv, mf) = (w.as_slice(), ws.mf.as_slice());
+                    let qcol = &mut q.as_mut_slice()[j * nz..(j + 1) * nz];
+                    qcol.copy_from_slice(&wv[j * nwin..j * nwin + nz]);
                     for k in 0..ns {
-                        acc += w[(i, nz + k)] * f[(k, j)]
-                            + f[(k, i)] * (w[(nz + k, j)] + ws.mf[(k, j)]);
+                        let a = f[(k, j)];
+                        let b = wv[nz + k + j * nwin] + mf[k + j * ns];
+                        let wcol = &wv[(nz + k) * nwin..(nz + k) * nwin + nz];
+                        let frow = &ws.ft[k * nz..(k + 1) * nz];
+                        for ((o, &wik), &fki) in qcol.iter_mut().zip(wcol).zip(frow) {
+                            *o += wik * a + fki * b;
+                        }
                     }
-                    q[(i, j)] = acc;
                 }
                 let mut acc = 0.0;
                 for k in 0..ns {
@@ -2344,6 +2370,8 @@ struct ConvexifyWork {
     mf: DMatrix<f64>,
     /// `M cbar`.
     mc: Vec<f64>,
+    /// `F^T`, row-major (`ns x nz`: row `k` of `F` at `k * nz`).
+    ft: Vec<f64>,
     /// The stage's `Q` (`nz x nz`).
     q: DMatrix<f64>,
     /// The stage's linear term.
