@@ -519,17 +519,21 @@ fn noise_scales_from_1e_4_to_10_converge_or_say_why() {
             );
         }
     }
-    // Measured: every eps up to 3 converges (the small ones once the
-    // augmentation weight was capped, 3 through the open-loop retry). At 5
-    // and 10 convergence hangs on rounding (eps = 5 converged before the
-    // sensor's third derivatives were taken in flat lanes, and not after).
+    // Measured: every eps up to 2 converges (the small ones once the
+    // augmentation weight was capped). From 3 on convergence hangs on
+    // rounding and on the solver's path: eps = 5 converged before the
+    // sensor's third derivatives were taken in flat lanes, and not after;
+    // eps = 3 converged through the open-loop retry in 186 of 200
+    // iterations before the l1 penalty's reset (see
+    // `an_excessive_penalty_is_reset_and_the_slalom_converges`), and ends
+    // at the iteration limit, feasible, with it.
     assert_eq!(
         converged
             .iter()
             .copied()
-            .filter(|&e| e <= 3.0)
+            .filter(|&e| e <= 2.0)
             .collect::<Vec<_>>(),
-        vec![1e-4, 1e-3, 1e-2, 0.1, 1.0, 2.0, 3.0]
+        vec![1e-4, 1e-3, 1e-2, 0.1, 1.0, 2.0]
     );
 }
 

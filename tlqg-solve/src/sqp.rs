@@ -26,6 +26,13 @@ const MU_GROWTH: f64 = 10.0;
 /// The same once the iterate is feasible (see [`Sqp::subproblem`]).
 const MU_GROWTH_FEASIBLE: f64 = 2.0;
 
+/// Feasible iterations in a row whose steps were cut or held at the trust
+/// radius after which an excessive penalty is reset (see `Sqp::run`).
+const CRAWL_ITERATIONS: usize = 10;
+/// A penalty above this multiple of `max(multipliers, penalty_init)` is
+/// excessive.
+const PENALTY_EXCESS: f64 = 10.0;
+
 /// The trust region never shrinks below this (in units of the control scale).
 const MIN_RADIUS: f64 = 1e-8;
 /// Feasible iterations without progress before the solve reports a stall.
@@ -1598,6 +1605,7 @@ where
         // polish it; restored if the step does not certify again.
         let mut polish: Option<Certified<NX, NU>> = None;
         let mut polished_once = false;
+        let mut crawl = 0usize;
         // The latest line search that met a non-finite model output: (iteration, step, what).
         let mut last_nonfinite: Option<(usize, usize, String)> = None;
         if let Err(s) = self.eval_first() {
@@ -1799,6 +1807,28 @@ where
                         .flat_map(|t| (0..NU).map(move |i| (t, i)))
                         .map(|(t, i)| d[self.lay.col_u(t + 1) + i].abs() / self.control_scale[i])
                         .fold(0.0f64, f64::max);
+                    // A penalty left far above the multipliers by the
+                    // infeasible phase makes every feasible step pay for its
+                    // second-order violation many times over: the line
+                    // search and the trust region then cut the steps to
+                    // ~1e-4 for hundreds of iterations (Maratos-like). After
+                    // CRAWL_ITERATIONS feasible steps in a row that were cut
+                    // or held at the radius, bring the penalty back to twice
+                    // the multipliers (or the initial weight); the usual
+                    // rules raise it again if it is then too small.
+                    let limited = alpha < 1.0 || used >= 0.9 * self.radius;
+                    if limited && self.meas.primal_inf <= set.tol_primal {
+                        crawl += 1;
+                    } else {
+                        crawl = 0;
+                    }
+                    if crawl >= CRAWL_ITERATIONS {
+                        crawl = 0;
+                        let floor = self.hard_multiplier_max(&self.y).max(set.penalty_init);
+                        if self.penalty > PENALTY_EXCESS * floor {
+                            self.penalty = 2.0 * floor;
+                        }
+                    }
                     if alpha >= 1.0 {
                         if used >= 0.9 * self.radius {
                             self.radius = (2.0 * self.radius).min(1e6);
