@@ -1816,8 +1816,8 @@ where
                     // or held at the radius, bring the penalty back to twice
                     // the multipliers (or the initial weight); the usual
                     // rules raise it again if it is then too small.
-                    let limited = alpha < 1.0 || used >= 0.9 * self.radius;
-                    if limited && self.meas.primal_inf <= set.tol_primal {
+                    let at_radius = used >= 0.9 * self.radius;
+                    if (alpha < 1.0 || at_radius) && self.meas.primal_inf <= set.tol_primal {
                         crawl += 1;
                     } else {
                         crawl = 0;
@@ -1830,7 +1830,7 @@ where
                         }
                     }
                     if alpha >= 1.0 {
-                        if used >= 0.9 * self.radius {
+                        if at_radius {
                             self.radius = (2.0 * self.radius).min(1e6);
                         }
                     } else {
