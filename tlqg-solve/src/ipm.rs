@@ -19,6 +19,8 @@
 //! transcription. A subproblem it cannot solve (iteration limit, a failed
 //! factorisation, an infeasible or unbounded subproblem) goes to Clarabel.
 
+mod active;
+
 use crate::error::{SolveError, invalid, positive};
 use crate::ldl::Ldl;
 use crate::qp::{ClarabelBackend, Cone, ConicBackend, ConicQp, QpSolution, QpStatus};
@@ -59,6 +61,12 @@ pub struct IpmSettings {
     pub warm_start: bool,
     /// See [`IpmSettings::warm_start`]. Default `1` (the margin of the cold start).
     pub warm_margin: f64,
+    /// Before a warm start, try the previous subproblem's active set:
+    /// Newton's method on the optimality conditions with those rows (and
+    /// cones' boundaries) held, accepted only if the result passes this
+    /// backend's termination test with the slacks and multipliers in their
+    /// cones; otherwise the interior point runs as without it. Default `true`.
+    pub active_set: bool,
 }
 
 impl Default for IpmSettings {
@@ -73,6 +81,7 @@ impl Default for IpmSettings {
             fallback: true,
             warm_start: true,
             warm_margin: 1.0,
+            active_set: true,
         }
     }
 }
@@ -115,6 +124,9 @@ pub struct IpmBackend {
     pub iterations: u64,
     /// Warm starts that failed and were retried cold.
     pub cold_retries: usize,
+    /// Subproblems solved by the active-set step (see
+    /// [`IpmSettings::active_set`]), and those where it was tried in vain.
+    pub active_set: (usize, usize),
     setup: Option<Setup>,
 }
 
@@ -126,6 +138,7 @@ impl std::fmt::Debug for IpmBackend {
             .field("last_fallback", &self.last_fallback)
             .field("iterations", &self.iterations)
             .field("cold_retries", &self.cold_retries)
+            .field("active_set", &self.active_set)
             .field("set_up", &self.setup.is_some())
             .finish()
     }
@@ -141,6 +154,7 @@ impl Clone for IpmBackend {
             last_fallback: None,
             iterations: 0,
             cold_retries: 0,
+            active_set: (0, 0),
             setup: None,
         }
     }
@@ -183,6 +197,13 @@ impl ConicBackend for IpmBackend {
         };
         match out {
             Ok(sol) => {
+                if let Some(s) = &self.setup {
+                    match s.w.active {
+                        Some(true) => self.active_set.0 += 1,
+                        Some(false) => self.active_set.1 += 1,
+                        None => {}
+                    }
+                }
                 self.counts.0 += 1;
                 self.iterations += u64::from(sol.iterations);
                 sol
@@ -283,6 +304,8 @@ struct Setup {
     /// Dense `G` rows per block (`gd_ptr` into `gdense`).
     gd_ptr: Vec<usize>,
     gdense: Vec<f64>,
+    /// Where each block's `Omega` starts in `w.omx`.
+    om_ptr: Vec<usize>,
     p_pos: Vec<usize>,
     e_pos: Vec<usize>,
     diag_pos: Vec<usize>,
@@ -293,6 +316,8 @@ struct Setup {
     /// Expected pivot signs, in elimination order.
     signs: Vec<i8>,
     w: Work,
+    /// The active-set step's vectors.
+    a: active::ActiveWork,
 }
 
 /// Iteration vectors, allocated once per pattern.
@@ -324,7 +349,8 @@ struct Work {
     t2: Vec<f64>,
     rhs: Vec<f64>,
     sol: Vec<f64>,
-    om: Vec<f64>,
+    /// Each cone block's `Omega` (see [`Setup::factor_omega`]).
+    omx: Vec<f64>,
     og: Vec<f64>,
     f1: Vec<f64>,
     f2: Vec<f64>,
@@ -339,6 +365,9 @@ struct Work {
     corr: Vec<f64>,
     /// Residual of the Newton system below which refinement stops.
     ref_tol: f64,
+    /// Whether the latest subproblem was solved by the active-set step
+    /// (`None`: not tried).
+    active: Option<bool>,
 }
 
 fn pattern(m: SparseColMatRef<'_, usize, f64>) -> (Vec<usize>, Vec<usize>) {
@@ -580,6 +609,10 @@ impl Setup {
             signs[pi] = -1;
         }
         let maxb = blocks.iter().map(|b| b.dim).max().unwrap_or(0);
+        let mut om_ptr = vec![0usize];
+        for (bi, b) in blocks.iter().enumerate() {
+            om_ptr.push(om_ptr[bi] + b.dim * b.dim);
+        }
         let maxc = (0..blocks.len())
             .map(|bi| bc_ptr[bi + 1] - bc_ptr[bi])
             .max()
@@ -610,7 +643,7 @@ impl Setup {
             t2: vec![0.0; ni],
             rhs: vec![0.0; nk],
             sol: vec![0.0; nk],
-            om: vec![0.0; maxb * maxb],
+            omx: vec![0.0; om_ptr[blocks.len()]],
             og: vec![0.0; maxb * maxc],
             f1: vec![0.0; n],
             f2: vec![0.0; ne],
@@ -622,7 +655,9 @@ impl Setup {
             corr: vec![0.0; maxb],
             solved: false,
             ref_tol: 0.0,
+            active: None,
         };
+        let active_work = active::ActiveWork::new(n, ne, ni, blocks.len());
         let mut gd_ptr = vec![0usize];
         for (bi, b) in blocks.iter().enumerate() {
             let nc = bc_ptr[bi + 1] - bc_ptr[bi];
@@ -652,12 +687,14 @@ impl Setup {
             base_finite: true,
             gdense: vec![0.0; gd_ptr[gd_ptr.len() - 1]],
             gd_ptr,
+            om_ptr,
             p_pos,
             e_pos,
             diag_pos,
             ldl,
             perm_inv,
             signs,
+            a: active_work,
             w,
         })
     }
@@ -709,22 +746,46 @@ impl Setup {
     /// Fills the reduced matrix with `Omega = W^-2` (identity when
     /// `identity`) over [`Setup::prepare`]'s fixed part, and factors it.
     fn factor(&mut self, identity: bool, reg: f64) -> Result<(), String> {
-        let kv = &mut self.kv;
-        // Only the cone terms' positions differ from `kv_base`.
-        for &p in &self.bp_distinct {
-            kv[p] = self.kv_base[p];
-        }
-        // Non-negative rows: Omega = z / s, a rank-one term each.
-        for bi in 0..self.no {
-            let nc = self.bc_ptr[bi + 1] - self.bc_ptr[bi];
-            let gb = &self.gdense[self.gd_ptr[bi]..self.gd_ptr[bi + 1]];
-            let mut slot = self.bp_ptr[bi];
-            let om = if identity {
+        let no = self.no;
+        // Non-negative rows: Omega = z / s.
+        for bi in 0..no {
+            self.w.omx[bi] = if identity {
                 1.0
             } else {
                 let e = self.w.eta[bi];
                 1.0 / (e * e)
             };
+        }
+        for (bi, b) in self.blocks.iter().enumerate().skip(no) {
+            let d = b.dim;
+            let om = &mut self.w.omx[self.om_ptr[bi]..self.om_ptr[bi] + d * d];
+            if identity {
+                om.iter_mut().for_each(|v| *v = 0.0);
+                for r in 0..d {
+                    om[r * d + r] = 1.0;
+                }
+            } else {
+                omega(&self.w.wbar[b.start..b.start + d], self.w.eta[bi], om);
+            }
+        }
+        self.factor_omega(reg)
+    }
+
+    /// Fills the reduced matrix with the cone blocks' `Omega` as left in
+    /// `w.omx` (block `bi`'s `dim x dim` matrix, row-major, from
+    /// `om_ptr[bi]`) over [`Setup::prepare`]'s fixed part, and factors it.
+    fn factor_omega(&mut self, reg: f64) -> Result<(), String> {
+        let kv = &mut self.kv;
+        // Only the cone terms' positions differ from `kv_base`.
+        for &p in &self.bp_distinct {
+            kv[p] = self.kv_base[p];
+        }
+        // Non-negative rows: a rank-one term each.
+        for bi in 0..self.no {
+            let nc = self.bc_ptr[bi + 1] - self.bc_ptr[bi];
+            let gb = &self.gdense[self.gd_ptr[bi]..self.gd_ptr[bi + 1]];
+            let mut slot = self.bp_ptr[bi];
+            let om = self.w.omx[bi];
             for ca in 0..nc {
                 let ga = om * gb[ca];
                 for &gc in &gb[ca..nc] {
@@ -738,15 +799,7 @@ impl Setup {
             let d = b.dim;
             let gb = &self.gdense[self.gd_ptr[bi]..self.gd_ptr[bi + 1]];
             let mut slot = self.bp_ptr[bi];
-            let om = &mut self.w.om[..d * d];
-            if identity {
-                om.iter_mut().for_each(|v| *v = 0.0);
-                for r in 0..d {
-                    om[r * d + r] = 1.0;
-                }
-            } else {
-                omega(&self.w.wbar[b.start..b.start + d], self.w.eta[bi], om);
-            }
+            let om = &self.w.omx[self.om_ptr[bi]..self.om_ptr[bi] + d * d];
             // og = Omega G_b, then G_b^T og into the upper pairs.
             let og = &mut self.w.og[..d * nc];
             for r in 0..d {
@@ -954,7 +1007,16 @@ impl Setup {
             std::mem::take(&mut self.w.h),
             std::mem::take(&mut self.w.be),
         );
-        let out = self.iterate(qp, set, warm, &h, &be);
+        self.w.active = None;
+        let mut out = None;
+        if warm && set.active_set {
+            out = self.active_set(qp, set, &h, &be).map(Ok);
+            self.w.active = Some(out.is_some());
+        }
+        let out = match out {
+            Some(o) => o,
+            None => self.iterate(qp, set, warm, &h, &be),
+        };
         self.w.h = h;
         self.w.be = be;
         self.w.solved = out.is_ok();

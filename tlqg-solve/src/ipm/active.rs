@@ -1,0 +1,456 @@
+//! The active-set step: a subproblem solved by Newton's method on the
+//! optimality conditions of the previous subproblem's active set, accepted
+//! only if the result passes the interior point's own termination test.
+//!
+//! Consecutive SQP subproblems usually share their active set (which
+//! inequality rows hold with equality, which second-order cones sit on
+//! their boundary). With the set known, the subproblem's optimality
+//! conditions are a system of equations:
+//!
+//! ```text
+//! P x + q + A_e^T y + G^T z = 0,   A_e x = b_e,
+//! G_i x = h_i                      (active non-negative rows, z_i >= 0)
+//! |s_1|^2 = s_0^2, s = h_b - G_b x (active cones, z_b = lambda (s_0, -s_1), lambda >= 0)
+//! z = 0                            (the rest)
+//! ```
+//!
+//! linear but for the cones' spheres, so Newton's method takes one step
+//! without an active cone and a few with one, each a factorisation of the
+//! interior point's reduced matrix with `Omega` set to a large penalty on
+//! the active rows (refined against the unpenalised system) and to zero on
+//! the rest. The point it ends at is returned only if it meets the same
+//! test as an interior-point solution: residuals within the tolerances,
+//! slacks in their cones, multipliers in theirs. Otherwise (the active set
+//! changed, an apex, no convergence) the interior point runs as before, so
+//! the step changes the time, never the answer.
+
+use super::{IpmSettings, Setup, cone_margin, inf_norm};
+use crate::qp::{ConicQp, QpSolution, QpStatus};
+
+/// Newton iterations before the step gives up.
+const MAX_NEWTON: usize = 8;
+/// Refinement steps per Newton iteration.
+const MAX_REFINE: usize = 4;
+/// Changes to the active set in one update above which the step gives up.
+const MAX_CHANGES: usize = 8;
+/// The penalty on an active row, relative to the reduced matrix's diagonal
+/// scale (rows normalised).
+const PENALTY: f64 = 1e8;
+
+impl Setup {
+    /// The active-set step on the prepared subproblem (right-hand sides
+    /// `h`, `be`), from the previous solution in `w.s`, `w.z`, `w.y`. On
+    /// success leaves that solution in `w.x, w.y, w.z, w.s` and returns it;
+    /// `None` leaves `w.x, w.y, w.z, w.s` as they were.
+    pub(super) fn active_set(
+        &mut self,
+        qp: &ConicQp<'_>,
+        set: &IpmSettings,
+        h: &[f64],
+        be: &[f64],
+    ) -> Option<QpSolution> {
+        let (n, ne) = (self.n, self.ne);
+        let nbk = self.blocks.len();
+        let q = qp.q;
+        let (nq, nb) = (inf_norm(q), inf_norm(qp.b));
+        let (tol_d, tol_p) = (set.tol_feas * (1.0 + nq), set.tol_feas * (1.0 + nb));
+        let mut a = std::mem::take(&mut self.a);
+        // The active set and the multipliers of the previous solution:
+        // a block is active if its multiplier exceeds its slack's distance
+        // to the cone's boundary (at a solution one of them is ~0).
+        for (bi, b) in self.blocks.iter().enumerate() {
+            let r = b.start..b.start + b.dim;
+            let (s, z) = (&self.w.s[r.clone()], &self.w.z[r]);
+            let active = z[0] > cone_margin(s);
+            if active && b.dim > 1 && s[0] <= cone_margin(z) {
+                // The slack at the cone's apex: not covered.
+                self.a = a;
+                return None;
+            }
+            a.active[bi] = active;
+            a.lam[bi] = match (active, b.dim) {
+                (false, _) => 0.0,
+                (true, 1) => z[0],
+                (true, _) => z[0] / s[0],
+            };
+        }
+        a.x.iter_mut().for_each(|v| *v = 0.0);
+        a.y.copy_from_slice(&self.w.y);
+        let scale = (0..n)
+            .map(|i| self.kv_base[self.diag_pos[i]].abs())
+            .fold(1.0f64, f64::max);
+        let reg = set.regularization;
+        let mut out = None;
+        for it in 0..MAX_NEWTON {
+            self.active_point(&mut a, q, h, be, false);
+            let dres = inf_norm(&a.f1);
+            let pres = inf_norm(&a.f2).max(inf_norm(&a.fc));
+            if !(dres.is_finite() && pres.is_finite()) {
+                break;
+            }
+            // The interior point's test, on the projected point (only
+            // near a solution: the projection moves it by about the
+            // residuals).
+            if dres <= 1e3 * tol_d && pres <= 1e3 * tol_p {
+                self.active_point(&mut a, q, h, be, true);
+                let dres = inf_norm(&a.f1);
+                let pres = inf_norm(&a.f2).max(a.viol);
+                let gap: f64 = a.s.iter().zip(&a.z).map(|(s, z)| s * z).sum();
+                let signs = (0..nbk).all(|bi| !a.active[bi] || a.lam[bi] >= -tol_d);
+                if dres <= tol_d
+                    && pres <= tol_p
+                    && gap.abs() <= set.tol_gap * (1.0 + a.pobj.abs())
+                    && signs
+                {
+                    out = Some(it as u32);
+                    break;
+                }
+                self.active_point(&mut a, q, h, be, false);
+            }
+            if it + 1 == MAX_NEWTON {
+                break;
+            }
+            // A primal-dual active-set update: a violated row (or cone)
+            // joins the set, one whose multiplier turned negative leaves.
+            let mut changed = 0;
+            for (bi, b) in self.blocks.iter().enumerate() {
+                let sv = &a.s_raw[b.start..b.start + b.dim];
+                if a.active[bi] && a.lam[bi] < -tol_d {
+                    a.active[bi] = false;
+                    a.lam[bi] = 0.0;
+                    changed += 1;
+                } else if !a.active[bi] && cone_margin(sv) < -tol_p {
+                    a.active[bi] = true;
+                    a.lam[bi] = 0.0;
+                    changed += 1;
+                }
+            }
+            if changed > MAX_CHANGES {
+                // A different active set: the interior point finds it faster.
+                break;
+            }
+            if changed > 0 {
+                self.active_point(&mut a, q, h, be, false);
+            }
+            // The Newton matrix: Omega = rho_i on an active row; on an
+            // active cone lambda D + rho_b (D s)(D s)^T (D = diag(-1, I)),
+            // rho normalised by the row's (the sphere's gradient's) norm.
+            for (bi, b) in self.blocks.iter().enumerate() {
+                let d = b.dim;
+                let om = &mut self.w.omx[self.om_ptr[bi]..self.om_ptr[bi] + d * d];
+                om.iter_mut().for_each(|v| *v = 0.0);
+                a.rho[bi] = 0.0;
+                if !a.active[bi] {
+                    continue;
+                }
+                let nc = self.bc_ptr[bi + 1] - self.bc_ptr[bi];
+                let gb = &self.gdense[self.gd_ptr[bi]..self.gd_ptr[bi + 1]];
+                if d == 1 {
+                    let g2: f64 = gb[..nc].iter().map(|v| v * v).sum();
+                    a.rho[bi] = PENALTY * scale / g2.max(f64::MIN_POSITIVE);
+                    om[0] = a.rho[bi];
+                    continue;
+                }
+                let s = &a.s_raw[b.start..b.start + d];
+                let ds = |r: usize| if r == 0 { -s[0] } else { s[r] };
+                // |(D s)^T G_b|^2, the squared norm of the sphere's gradient.
+                let g2: f64 = (0..nc)
+                    .map(|c| {
+                        let v: f64 = (0..d).map(|r| ds(r) * gb[r * nc + c]).sum();
+                        v * v
+                    })
+                    .sum();
+                let rho = PENALTY * scale / g2.max(f64::MIN_POSITIVE);
+                a.rho[bi] = rho;
+                let lam = a.lam[bi];
+                for r in 0..d {
+                    for c in 0..d {
+                        om[r * d + c] = rho * ds(r) * ds(c);
+                    }
+                    om[r * d + r] += if r == 0 { -lam } else { lam };
+                }
+            }
+            if self.factor_omega(reg).is_err() {
+                break;
+            }
+            if !self.active_newton(&mut a) {
+                break;
+            }
+            for i in 0..n {
+                a.x[i] += a.dx[i];
+            }
+            for e in 0..ne {
+                a.y[e] += a.dy[e];
+            }
+            for bi in 0..nbk {
+                a.lam[bi] += a.dw[bi];
+            }
+        }
+        let sol = out.map(|iterations| {
+            self.w.x.copy_from_slice(&a.x);
+            self.w.y.copy_from_slice(&a.y);
+            self.w.z.copy_from_slice(&a.z);
+            self.w.s.copy_from_slice(&a.s);
+            let mut z = vec![0.0; qp.b.len()];
+            for (e, &r) in self.eq_row.iter().enumerate() {
+                z[r] = a.y[e];
+            }
+            for (i, &r) in self.in_row.iter().enumerate() {
+                z[r] = a.z[i];
+            }
+            QpSolution {
+                x: a.x.clone(),
+                z,
+                status: QpStatus::Solved,
+                iterations,
+            }
+        });
+        self.a = a;
+        sol
+    }
+
+    /// The residuals at `a.x, a.y, a.lam`: `a.s_raw = h - G x`; the cone
+    /// multipliers `a.z` (zero off the active set); `f1` (stationarity),
+    /// `f2` (equalities), `fc` (the active rows' and spheres' values) and
+    /// the objective. With `project`, the slacks are first moved into their
+    /// cones (`a.s`, the distance moved in `a.viol`) and the multipliers
+    /// into theirs, as a returned solution has them.
+    fn active_point(&self, a: &mut ActiveWork, q: &[f64], h: &[f64], be: &[f64], project: bool) {
+        let (n, ne) = (self.n, self.ne);
+        self.ineq.mul(&a.x, &mut a.s_raw);
+        for (s, &hi) in a.s_raw.iter_mut().zip(h) {
+            *s = hi - *s;
+        }
+        a.s.copy_from_slice(&a.s_raw);
+        a.viol = 0.0;
+        for (bi, b) in self.blocks.iter().enumerate() {
+            let r = b.start..b.start + b.dim;
+            let lam = if project {
+                a.lam[bi].max(0.0)
+            } else {
+                a.lam[bi]
+            };
+            a.fc[bi] = 0.0;
+            if b.dim == 1 {
+                let i = b.start;
+                a.z[i] = if a.active[bi] { lam } else { 0.0 };
+                if a.active[bi] {
+                    a.fc[bi] = -a.s_raw[i];
+                }
+                if project && a.s[i] < 0.0 {
+                    a.viol = a.viol.max(-a.s[i]);
+                    a.s[i] = 0.0;
+                }
+                if project && a.active[bi] {
+                    // Active: the slack is zero in a solution.
+                    a.viol = a.viol.max(a.s[i].abs());
+                    a.s[i] = 0.0;
+                }
+                continue;
+            }
+            let s = &mut a.s[r.clone()];
+            let norm1 = s[1..].iter().map(|v| v * v).sum::<f64>().sqrt();
+            if a.active[bi] {
+                a.fc[bi] = 0.5 * (norm1 * norm1 - s[0] * s[0]);
+                if project {
+                    // On the boundary in a solution.
+                    a.viol = a.viol.max((norm1 - s[0]).abs());
+                    s[0] = norm1;
+                }
+                a.z[b.start] = lam * s[0];
+                for k in 1..b.dim {
+                    a.z[b.start + k] = -lam * s[k];
+                }
+            } else {
+                a.z[r].iter_mut().for_each(|v| *v = 0.0);
+                if project && norm1 > s[0] {
+                    a.viol = a.viol.max(norm1 - s[0]);
+                    s[0] = norm1;
+                }
+            }
+        }
+        self.p_full.mul(&a.x, &mut a.f1);
+        a.pobj = (0..n).map(|i| (0.5 * a.f1[i] + q[i]) * a.x[i]).sum();
+        for i in 0..n {
+            a.f1[i] += q[i];
+        }
+        self.eq.t_mul_add(&a.y, &mut a.f1);
+        self.ineq.t_mul_add(&a.z, &mut a.f1);
+        self.eq.mul(&a.x, &mut a.f2);
+        for e in 0..ne {
+            a.f2[e] -= be[e];
+        }
+    }
+
+    /// One Newton step for `(a.dx, a.dy, a.dw)` from the residuals left by
+    /// [`Setup::active_point`], by the penalised factorisation, refined
+    /// against the exact system. `false` if the refinement does not reach
+    /// a tenth of the residuals.
+    fn active_newton(&mut self, a: &mut ActiveWork) -> bool {
+        let (n, ne) = (self.n, self.ne);
+        let nbk = self.blocks.len();
+        a.dx.iter_mut().for_each(|v| *v = 0.0);
+        a.dy.iter_mut().for_each(|v| *v = 0.0);
+        a.dw.iter_mut().for_each(|v| *v = 0.0);
+        for i in 0..n {
+            a.r1[i] = -a.f1[i];
+        }
+        for e in 0..ne {
+            a.r2[e] = -a.f2[e];
+        }
+        for bi in 0..nbk {
+            a.r3[bi] = -a.fc[bi];
+        }
+        let size = inf_norm(&a.r1).max(inf_norm(&a.r2)).max(inf_norm(&a.r3));
+        for _ in 0..=MAX_REFINE {
+            // Correction: (H + rho C^T C) c_x + A_e^T c_y = r1 + rho C^T r3,
+            // A_e c_x - reg c_y = r2, c_w = rho (C c_x - r3).
+            for (bi, b) in self.blocks.iter().enumerate() {
+                let r = b.start..b.start + b.dim;
+                if !a.active[bi] {
+                    a.u[r].iter_mut().for_each(|v| *v = 0.0);
+                    continue;
+                }
+                let t = a.rho[bi] * a.r3[bi];
+                if b.dim == 1 {
+                    a.u[b.start] = t;
+                } else {
+                    // C_b = -(D s)^T G_b: C_b^T t = G_b^T (-(D s) t).
+                    let s = &a.s_raw[r.clone()];
+                    a.u[b.start] = s[0] * t;
+                    for k in 1..b.dim {
+                        a.u[b.start + k] = -s[k] * t;
+                    }
+                }
+            }
+            let mut rhs = std::mem::take(&mut self.w.rhs);
+            rhs[..n].copy_from_slice(&a.r1);
+            self.ineq.t_mul_add(&a.u, &mut rhs[..n]);
+            rhs[n..].copy_from_slice(&a.r2);
+            self.w.rhs = rhs;
+            self.reduced_solve();
+            for i in 0..n {
+                a.dx[i] += self.w.sol[i];
+            }
+            for e in 0..ne {
+                a.dy[e] += self.w.sol[n + e];
+            }
+            self.ineq.mul(&self.w.sol[..n], &mut a.g);
+            for (bi, b) in self.blocks.iter().enumerate() {
+                if a.active[bi] {
+                    let cx = self.c_dot(a, bi, b.start, b.dim);
+                    a.dw[bi] += a.rho[bi] * (cx - a.r3[bi]);
+                }
+            }
+            // The exact system's residual at (dx, dy, dw).
+            self.ineq.mul(&a.dx, &mut a.g);
+            for (bi, b) in self.blocks.iter().enumerate() {
+                let r = b.start..b.start + b.dim;
+                if !a.active[bi] {
+                    a.u[r].iter_mut().for_each(|v| *v = 0.0);
+                    a.r3[bi] = 0.0;
+                    continue;
+                }
+                let cx = self.c_dot(a, bi, b.start, b.dim);
+                a.r3[bi] = -a.fc[bi] - cx;
+                if b.dim == 1 {
+                    a.u[b.start] = a.dw[bi];
+                } else {
+                    // lambda D G_b dx + C_b^T dw.
+                    let (lam, dw) = (a.lam[bi], a.dw[bi]);
+                    let s = &a.s_raw[r.clone()];
+                    a.u[b.start] = -lam * a.g[b.start] + s[0] * dw;
+                    for k in 1..b.dim {
+                        a.u[b.start + k] = lam * a.g[b.start + k] - s[k] * dw;
+                    }
+                }
+            }
+            self.p_full.mul(&a.dx, &mut a.r1);
+            self.eq.t_mul_add(&a.dy, &mut a.r1);
+            self.ineq.t_mul_add(&a.u, &mut a.r1);
+            for i in 0..n {
+                a.r1[i] = -a.f1[i] - a.r1[i];
+            }
+            self.eq.mul(&a.dx, &mut a.r2);
+            for e in 0..ne {
+                a.r2[e] = -a.f2[e] - a.r2[e];
+            }
+            let res = inf_norm(&a.r1).max(inf_norm(&a.r2)).max(inf_norm(&a.r3));
+            if !res.is_finite() {
+                return false;
+            }
+            if res <= 1e-3 * size || res <= 1e-15 * (1.0 + size) {
+                return true;
+            }
+        }
+        false
+    }
+
+    /// `C_b v` for block `bi` from `a.g = G v`: the row itself for a
+    /// non-negative row, `-(D s)^T (G_b v)` for a cone.
+    fn c_dot(&self, a: &ActiveWork, bi: usize, start: usize, dim: usize) -> f64 {
+        let _ = bi;
+        if dim == 1 {
+            return a.g[start];
+        }
+        let s = &a.s_raw[start..start + dim];
+        s[0] * a.g[start] - (1..dim).map(|k| s[k] * a.g[start + k]).sum::<f64>()
+    }
+}
+
+/// The active-set step's vectors, allocated once per pattern.
+#[derive(Default)]
+pub(super) struct ActiveWork {
+    /// Per block: active or not, its multiplier (`z_i`, or the cone's
+    /// `lambda`), its penalty, and the Newton step's part.
+    active: Vec<bool>,
+    lam: Vec<f64>,
+    rho: Vec<f64>,
+    dw: Vec<f64>,
+    fc: Vec<f64>,
+    r3: Vec<f64>,
+    x: Vec<f64>,
+    y: Vec<f64>,
+    z: Vec<f64>,
+    s: Vec<f64>,
+    s_raw: Vec<f64>,
+    f1: Vec<f64>,
+    f2: Vec<f64>,
+    r1: Vec<f64>,
+    r2: Vec<f64>,
+    dx: Vec<f64>,
+    dy: Vec<f64>,
+    g: Vec<f64>,
+    u: Vec<f64>,
+    viol: f64,
+    pobj: f64,
+}
+
+impl ActiveWork {
+    pub(super) fn new(n: usize, ne: usize, ni: usize, blocks: usize) -> Self {
+        Self {
+            active: vec![false; blocks],
+            lam: vec![0.0; blocks],
+            rho: vec![0.0; blocks],
+            dw: vec![0.0; blocks],
+            fc: vec![0.0; blocks],
+            r3: vec![0.0; blocks],
+            x: vec![0.0; n],
+            y: vec![0.0; ne],
+            z: vec![0.0; ni],
+            s: vec![0.0; ni],
+            s_raw: vec![0.0; ni],
+            f1: vec![0.0; n],
+            f2: vec![0.0; ne],
+            r1: vec![0.0; n],
+            r2: vec![0.0; ne],
+            dx: vec![0.0; n],
+            dy: vec![0.0; ne],
+            g: vec![0.0; ni],
+            u: vec![0.0; ni],
+            viol: 0.0,
+            pobj: 0.0,
+        }
+    }
+}
+
