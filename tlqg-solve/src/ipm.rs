@@ -19,7 +19,7 @@
 //! transcription. A subproblem it cannot solve (iteration limit, a failed
 //! factorisation, an infeasible or unbounded subproblem) goes to Clarabel.
 
-mod active;
+pub mod active;
 
 use crate::error::{SolveError, invalid, positive};
 use crate::ldl::Ldl;
@@ -1913,6 +1913,105 @@ mod tests {
             warm.iterations,
             cold.iterations
         );
+    }
+
+    /// A sequence of nearby subproblems, as the SQP makes, with the
+    /// active-set step on and off: the same solutions (each to KKT
+    /// residuals below `1e-8`), most of them after the first found by the
+    /// step, among them some with the cone on its boundary.
+    #[test]
+    fn the_active_set_step_solves_nearby_subproblems() {
+        let mut on = IpmBackend {
+            settings: IpmSettings {
+                fallback: false,
+                ..IpmSettings::default()
+            },
+            ..IpmBackend::default()
+        };
+        let mut off = IpmBackend {
+            settings: IpmSettings {
+                fallback: false,
+                active_set: false,
+                ..IpmSettings::default()
+            },
+            ..IpmBackend::default()
+        };
+        let mut cone_hits = 0;
+        for seed in [11u64, 12, 13, 14] {
+            let base = random_qp(seed, 1.0);
+            on.setup = None;
+            let hits0 = on.active_set.0;
+            for step in 0..10 {
+                let mut r = random_qp(seed, 1.0);
+                let f = 1.0 + 0.01 * step as f64;
+                r.q.iter_mut().zip(&base.q).for_each(|(v, b)| *v = f * b);
+                r.b.iter_mut()
+                    .zip(&base.b)
+                    .for_each(|(v, b)| *v = b + 0.002 * step as f64);
+                let before = on.active_set.0;
+                let (a, c) = (on.solve(&r.qp()), off.solve(&r.qp()));
+                assert_eq!(
+                    (&a.status, &c.status),
+                    (&QpStatus::Solved, &QpStatus::Solved),
+                    "seed {seed} step {step}"
+                );
+                let size = 1.0 + inf_norm(&a.z) + inf_norm(&a.x);
+                let res = kkt(&r.qp(), &a.x, &a.z);
+                assert!(res < 1e-8 * size, "seed {seed} step {step}: KKT {res:e}");
+                // As in `random_qps_match_clarabel`: within the distance
+                // the two KKT residuals allow.
+                let r = res.max(kkt(&r.qp(), &c.x, &c.z));
+                let tol_x = 10.0 * (r * size / 0.1).sqrt() + 1e-12;
+                for i in 0..a.x.len() {
+                    assert!(
+                        (a.x[i] - c.x[i]).abs() < tol_x,
+                        "seed {seed} step {step} x[{i}]: {} vs {}",
+                        a.x[i],
+                        c.x[i]
+                    );
+                }
+                let cone_z = &a.z[a.z.len() - 3..];
+                if on.active_set.0 > before && cone_z[0] > 1e-6 {
+                    cone_hits += 1;
+                }
+            }
+            assert!(
+                on.active_set.0 - hits0 >= 5,
+                "seed {seed}: {} of 9 by the active-set step",
+                on.active_set.0 - hits0
+            );
+        }
+        assert!(cone_hits > 0, "no active-set step with the cone active");
+        assert_eq!(off.active_set, (0, 0));
+        assert!(on.iterations < off.iterations);
+    }
+
+    /// Where the active set changes (the cost reversed), the step's
+    /// updates or the interior point find the new one: the solution is
+    /// the cold start's.
+    #[test]
+    fn a_changed_active_set_still_gives_the_solution() {
+        for seed in 0..20 {
+            let r1 = random_qp(seed, 1.0);
+            let mut r2 = random_qp(seed, 1.0);
+            r2.q.iter_mut().for_each(|v| *v = -*v);
+            let mut ipm = IpmBackend {
+                settings: IpmSettings {
+                    fallback: false,
+                    ..IpmSettings::default()
+                },
+                ..IpmBackend::default()
+            };
+            assert_eq!(ipm.solve(&r1.qp()).status, QpStatus::Solved);
+            let a = ipm.solve(&r2.qp());
+            let c = ClarabelBackend::default().solve(&r2.qp());
+            assert_eq!(a.status, QpStatus::Solved, "seed {seed}");
+            let size = 1.0 + inf_norm(&a.z) + inf_norm(&a.x);
+            assert!(kkt(&r2.qp(), &a.x, &a.z) < 1e-8 * size, "seed {seed}");
+            let (ja, jc) = (objective(&r2.qp(), &a.x), objective(&r2.qp(), &c.x));
+            assert!((ja - jc).abs() < 1e-7 * (1.0 + jc.abs()), "seed {seed}: {ja} vs {jc}");
+            assert_eq!(ipm.active_set.0 + ipm.active_set.1, 1, "seed {seed}");
+        }
     }
 
     /// Bad settings are an error that names the field, at construction and

@@ -28,7 +28,14 @@ use super::{IpmSettings, Setup, cone_margin, inf_norm};
 use crate::qp::{ConicQp, QpSolution, QpStatus};
 
 /// Newton iterations before the step gives up.
-const MAX_NEWTON: usize = 8;
+const MAX_NEWTON: usize = 10;
+/// Newton iterations on one working set before the step gives up.
+const MAX_INNER: usize = 4;
+/// Active-set updates before the step gives up.
+const MAX_UPDATES: usize = 3;
+/// Relative residuals below which the working set's equations nearly hold
+/// (and its multipliers can be trusted for an update).
+const NEAR: f64 = 1e-6;
 /// Refinement steps per Newton iteration.
 const MAX_REFINE: usize = 4;
 /// Changes to the active set in one update above which the step gives up.
@@ -74,64 +81,91 @@ impl Setup {
                 (true, _) => z[0] / s[0],
             };
         }
-        a.x.iter_mut().for_each(|v| *v = 0.0);
+        // From x = 0 (the SQP's subproblems: the step shrinks to zero) or
+        // from the previous solution, whichever has the smaller residuals.
         a.y.copy_from_slice(&self.w.y);
+        let mut worst = [0.0; 2];
+        for (k, w) in worst.iter_mut().enumerate() {
+            if k == 0 {
+                a.x.iter_mut().for_each(|v| *v = 0.0);
+            } else {
+                a.x.copy_from_slice(&self.w.x);
+            }
+            self.active_point(&mut a, q, h, be, false);
+            *w = (inf_norm(&a.f1) / (1.0 + nq)).max(inf_norm(&a.f2).max(inf_norm(&a.fc)) / (1.0 + nb));
+        }
+        if !(worst[1] < worst[0]) {
+            a.x.iter_mut().for_each(|v| *v = 0.0);
+        }
         let scale = (0..n)
             .map(|i| self.kv_base[self.diag_pos[i]].abs())
             .fold(1.0f64, f64::max);
         let reg = set.regularization;
         let mut out = None;
-        for it in 0..MAX_NEWTON {
+        // Newton's method on the working set until its equations nearly
+        // hold, then a primal-dual active-set update (a violated row or
+        // cone joins the set, one whose multiplier is negative leaves);
+        // done when an update changes nothing and the point passes the
+        // test.
+        let (mut newton, mut inner, mut updates) = (0u32, 0usize, 0usize);
+        loop {
             self.active_point(&mut a, q, h, be, false);
             let dres = inf_norm(&a.f1);
             let pres = inf_norm(&a.f2).max(inf_norm(&a.fc));
             if !(dres.is_finite() && pres.is_finite()) {
                 break;
             }
-            // The interior point's test, on the projected point (only
-            // near a solution: the projection moves it by about the
-            // residuals).
-            if dres <= 1e3 * tol_d && pres <= 1e3 * tol_p {
-                self.active_point(&mut a, q, h, be, true);
-                let dres = inf_norm(&a.f1);
-                let pres = inf_norm(&a.f2).max(a.viol);
-                let gap: f64 = a.s.iter().zip(&a.z).map(|(s, z)| s * z).sum();
-                let signs = (0..nbk).all(|bi| !a.active[bi] || a.lam[bi] >= -tol_d);
-                if dres <= tol_d
-                    && pres <= tol_p
-                    && gap.abs() <= set.tol_gap * (1.0 + a.pobj.abs())
-                    && signs
-                {
-                    out = Some(it as u32);
-                    break;
+            if std::env::var_os("ADBG").is_some() {
+                let nact = a.active.iter().filter(|&&v| v).count();
+                eprintln!("ADBG newton {newton} inner {inner} upd {updates} nact {nact} dres {:.2e} pres {:.2e}", dres / (1.0 + nq), pres / (1.0 + nb));
+            }
+            if dres <= NEAR * (1.0 + nq) && pres <= NEAR * (1.0 + nb) {
+                let mut changed = 0;
+                for (bi, b) in self.blocks.iter().enumerate() {
+                    let sv = &a.s_raw[b.start..b.start + b.dim];
+                    if a.active[bi] && a.lam[bi] < -tol_d {
+                        a.active[bi] = false;
+                        a.lam[bi] = 0.0;
+                        changed += 1;
+                    } else if !a.active[bi] && cone_margin(sv) < -tol_p {
+                        a.active[bi] = true;
+                        a.lam[bi] = 0.0;
+                        changed += 1;
+                    }
+                }
+                if std::env::var_os("ADBG").is_some() { eprintln!("ADBG changed {changed}"); }
+                if changed == 0 {
+                    // The interior point's test, on the projected point.
+                    self.active_point(&mut a, q, h, be, true);
+                    let dres = inf_norm(&a.f1);
+                    let pres = inf_norm(&a.f2).max(a.viol);
+                    let gap: f64 = a.s.iter().zip(&a.z).map(|(s, z)| s * z).sum();
+                    if dres <= tol_d
+                        && pres <= tol_p
+                        && gap.abs() <= set.tol_gap * (1.0 + a.pobj.abs())
+                    {
+                        out = Some(newton);
+                        break;
+                    }
+                } else {
+                    updates += 1;
+                    inner = 0;
+                    if changed > MAX_CHANGES || updates > MAX_UPDATES {
+                        // A different active set: the interior point
+                        // finds it faster.
+                        break;
+                    }
                 }
                 self.active_point(&mut a, q, h, be, false);
-            }
-            if it + 1 == MAX_NEWTON {
+            } else if inner == MAX_INNER {
+                // Newton's method is not converging on this set.
                 break;
             }
-            // A primal-dual active-set update: a violated row (or cone)
-            // joins the set, one whose multiplier turned negative leaves.
-            let mut changed = 0;
-            for (bi, b) in self.blocks.iter().enumerate() {
-                let sv = &a.s_raw[b.start..b.start + b.dim];
-                if a.active[bi] && a.lam[bi] < -tol_d {
-                    a.active[bi] = false;
-                    a.lam[bi] = 0.0;
-                    changed += 1;
-                } else if !a.active[bi] && cone_margin(sv) < -tol_p {
-                    a.active[bi] = true;
-                    a.lam[bi] = 0.0;
-                    changed += 1;
-                }
-            }
-            if changed > MAX_CHANGES {
-                // A different active set: the interior point finds it faster.
+            if newton as usize == MAX_NEWTON {
                 break;
             }
-            if changed > 0 {
-                self.active_point(&mut a, q, h, be, false);
-            }
+            newton += 1;
+            inner += 1;
             // The Newton matrix: Omega = rho_i on an active row; on an
             // active cone lambda D + rho_b (D s)(D s)^T (D = diag(-1, I)),
             // rho normalised by the row's (the sphere's gradient's) norm.
@@ -173,6 +207,7 @@ impl Setup {
             if self.factor_omega(reg).is_err() {
                 break;
             }
+            DBG_NEWTON.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
             if !self.active_newton(&mut a) {
                 break;
             }
@@ -329,6 +364,7 @@ impl Setup {
             rhs[n..].copy_from_slice(&a.r2);
             self.w.rhs = rhs;
             self.reduced_solve();
+            DBG_SOLVES.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
             for i in 0..n {
                 a.dx[i] += self.w.sol[i];
             }
@@ -454,3 +490,8 @@ impl ActiveWork {
     }
 }
 
+
+/// debug
+pub static DBG_SOLVES: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+/// debug
+pub static DBG_NEWTON: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
