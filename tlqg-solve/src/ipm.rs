@@ -19,7 +19,7 @@
 //! transcription. A subproblem it cannot solve (iteration limit, a failed
 //! factorisation, an infeasible or unbounded subproblem) goes to Clarabel.
 
-pub mod active;
+mod active;
 
 use crate::error::{SolveError, invalid, positive};
 use crate::ldl::Ldl;

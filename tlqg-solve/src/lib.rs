@@ -50,7 +50,7 @@
 
 mod error;
 mod exec;
-pub mod ipm;
+mod ipm;
 // The modules with `unsafe`: unchecked indexing in the factorisation's
 // and the sparse products' inner loops, over indices checked or built in
 // range once per pattern.

@@ -28,18 +28,14 @@ use super::{IpmSettings, Setup, cone_margin, inf_norm};
 use crate::qp::{ConicQp, QpSolution, QpStatus};
 
 /// Newton iterations before the step gives up.
-const MAX_NEWTON: usize = 10;
-/// Newton iterations on one working set before the step gives up.
-const MAX_INNER: usize = 4;
-/// Active-set updates before the step gives up.
-const MAX_UPDATES: usize = 3;
-/// Relative residuals below which the working set's equations nearly hold
-/// (and its multipliers can be trusted for an update).
-const NEAR: f64 = 1e-6;
-/// Refinement steps per Newton iteration.
-const MAX_REFINE: usize = 4;
+const MAX_NEWTON: usize = 8;
 /// Changes to the active set in one update above which the step gives up.
 const MAX_CHANGES: usize = 8;
+/// The active set is updated only once every active cone's sphere residual
+/// `(|s_1|^2 - s_0^2) / 2` is within this fraction of `s_0^2`.
+const SPHERE_NEAR: f64 = 1e-2;
+/// Refinement steps per Newton iteration.
+const MAX_REFINE: usize = 4;
 /// The penalty on an active row, relative to the reduced matrix's diagonal
 /// scale (rows normalised).
 const PENALTY: f64 = 1e8;
@@ -107,7 +103,7 @@ impl Setup {
         // cone joins the set, one whose multiplier is negative leaves);
         // done when an update changes nothing and the point passes the
         // test.
-        let (mut newton, mut inner, mut updates) = (0u32, 0usize, 0usize);
+        let mut newton = 0u32;
         loop {
             self.active_point(&mut a, q, h, be, false);
             let dres = inf_norm(&a.f1);
@@ -115,57 +111,57 @@ impl Setup {
             if !(dres.is_finite() && pres.is_finite()) {
                 break;
             }
-            if std::env::var_os("ADBG").is_some() {
-                let nact = a.active.iter().filter(|&&v| v).count();
-                eprintln!("ADBG newton {newton} inner {inner} upd {updates} nact {nact} dres {:.2e} pres {:.2e}", dres / (1.0 + nq), pres / (1.0 + nb));
-            }
-            if dres <= NEAR * (1.0 + nq) && pres <= NEAR * (1.0 + nb) {
-                let mut changed = 0;
-                for (bi, b) in self.blocks.iter().enumerate() {
-                    let sv = &a.s_raw[b.start..b.start + b.dim];
-                    if a.active[bi] && a.lam[bi] < -tol_d {
-                        a.active[bi] = false;
-                        a.lam[bi] = 0.0;
-                        changed += 1;
-                    } else if !a.active[bi] && cone_margin(sv) < -tol_p {
-                        a.active[bi] = true;
-                        a.lam[bi] = 0.0;
-                        changed += 1;
-                    }
-                }
-                if std::env::var_os("ADBG").is_some() { eprintln!("ADBG changed {changed}"); }
-                if changed == 0 {
-                    // The interior point's test, on the projected point.
-                    self.active_point(&mut a, q, h, be, true);
-                    let dres = inf_norm(&a.f1);
-                    let pres = inf_norm(&a.f2).max(a.viol);
-                    let gap: f64 = a.s.iter().zip(&a.z).map(|(s, z)| s * z).sum();
-                    if dres <= tol_d
-                        && pres <= tol_p
-                        && gap.abs() <= set.tol_gap * (1.0 + a.pobj.abs())
-                    {
-                        out = Some(newton);
-                        break;
-                    }
-                } else {
-                    updates += 1;
-                    inner = 0;
-                    if changed > MAX_CHANGES || updates > MAX_UPDATES {
-                        // A different active set: the interior point
-                        // finds it faster.
-                        break;
-                    }
+            // The interior point's test, on the projected point (only near
+            // a solution: the projection moves it by about the residuals).
+            if dres <= 1e3 * tol_d && pres <= 1e3 * tol_p {
+                self.active_point(&mut a, q, h, be, true);
+                let dres = inf_norm(&a.f1);
+                let pres = inf_norm(&a.f2).max(a.viol);
+                let gap: f64 = a.s.iter().zip(&a.z).map(|(s, z)| s * z).sum();
+                let signs = (0..nbk).all(|bi| !a.active[bi] || a.lam[bi] >= -tol_d);
+                if dres <= tol_d
+                    && pres <= tol_p
+                    && gap.abs() <= set.tol_gap * (1.0 + a.pobj.abs())
+                    && signs
+                {
+                    out = Some(newton);
+                    break;
                 }
                 self.active_point(&mut a, q, h, be, false);
-            } else if inner == MAX_INNER {
-                // Newton's method is not converging on this set.
-                break;
             }
             if newton as usize == MAX_NEWTON {
                 break;
             }
+            // A primal-dual active-set update: a violated row or cone joins
+            // the set, one whose multiplier is negative leaves. (Once every
+            // sphere is nearly met: before, the multipliers say little.)
+            let near = self.blocks.iter().enumerate().all(|(bi, b)| {
+                !a.active[bi] || b.dim == 1 || {
+                    let s0 = a.s_raw[b.start];
+                    a.fc[bi].abs() <= SPHERE_NEAR * s0 * s0
+                }
+            });
+            let mut changed = 0;
+            for (bi, b) in self.blocks.iter().enumerate().filter(|_| near) {
+                let sv = &a.s_raw[b.start..b.start + b.dim];
+                if a.active[bi] && a.lam[bi] < -tol_d {
+                    a.active[bi] = false;
+                    a.lam[bi] = 0.0;
+                    changed += 1;
+                } else if !a.active[bi] && cone_margin(sv) < -tol_p {
+                    a.active[bi] = true;
+                    a.lam[bi] = 0.0;
+                    changed += 1;
+                }
+            }
+            if changed > MAX_CHANGES {
+                // A different active set: the interior point finds it faster.
+                break;
+            }
+            if changed > 0 {
+                self.active_point(&mut a, q, h, be, false);
+            }
             newton += 1;
-            inner += 1;
             // The Newton matrix: Omega = rho_i on an active row; on an
             // active cone lambda D + rho_b (D s)(D s)^T (D = diag(-1, I)),
             // rho normalised by the row's (the sphere's gradient's) norm.
@@ -207,7 +203,6 @@ impl Setup {
             if self.factor_omega(reg).is_err() {
                 break;
             }
-            DBG_NEWTON.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
             if !self.active_newton(&mut a) {
                 break;
             }
@@ -364,7 +359,6 @@ impl Setup {
             rhs[n..].copy_from_slice(&a.r2);
             self.w.rhs = rhs;
             self.reduced_solve();
-            DBG_SOLVES.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
             for i in 0..n {
                 a.dx[i] += self.w.sol[i];
             }
@@ -491,7 +485,3 @@ impl ActiveWork {
 }
 
 
-/// debug
-pub static DBG_SOLVES: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
-/// debug
-pub static DBG_NEWTON: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
