@@ -18,6 +18,12 @@
 //! costs one numeric factorisation, which is O(K) for the block-banded
 //! transcription. A subproblem it cannot solve (iteration limit, a failed
 //! factorisation, an infeasible or unbounded subproblem) goes to Clarabel.
+//!
+//! Before a warm start it tries the previous subproblem's active set
+//! (`active.rs`, [`IpmSettings::active_set`]): Newton's method on the
+//! optimality conditions with those rows held, usually one to four
+//! factorisations instead of about ten interior-point iterations, accepted
+//! only if the point passes the interior point's own termination test.
 
 mod active;
 
@@ -120,7 +126,9 @@ pub struct IpmBackend {
     pub counts: (usize, usize),
     /// Why the latest subproblem handed to the fallback was not solved here.
     pub last_fallback: Option<String>,
-    /// Interior-point iterations over all subproblems solved here.
+    /// Interior-point iterations over all subproblems solved here (a
+    /// subproblem solved by the active-set step counts its Newton
+    /// iterations, one factorisation each).
     pub iterations: u64,
     /// Warm starts that failed and were retried cold.
     pub cold_retries: usize,

@@ -14,15 +14,21 @@
 //! z = 0                            (the rest)
 //! ```
 //!
-//! linear but for the cones' spheres, so Newton's method takes one step
-//! without an active cone and a few with one, each a factorisation of the
-//! interior point's reduced matrix with `Omega` set to a large penalty on
-//! the active rows (refined against the unpenalised system) and to zero on
-//! the rest. The point it ends at is returned only if it meets the same
-//! test as an interior-point solution: residuals within the tolerances,
-//! slacks in their cones, multipliers in theirs. Otherwise (the active set
-//! changed, an apex, no convergence) the interior point runs as before, so
-//! the step changes the time, never the answer.
+//! linear but for the cones' spheres. Newton's method on it starts from
+//! the previous multipliers and from `x = 0` or the previous solution,
+//! whichever has the smaller residuals; each iteration is one factorisation
+//! of the interior point's reduced matrix with `Omega` a large penalty on
+//! the active rows, `lambda D + rho (D s)(D s)^T` on the active cones (`D =
+//! diag(-1, I)`) and zero on the rest, refined against the unpenalised
+//! system. Without an active cone one iteration solves it; with one, a few.
+//! Between iterations a primal-dual active-set update (once every sphere
+//! is nearly met) lets a violated row or cone join the set and one whose
+//! multiplier turned negative leave it. The point is returned only if it
+//! meets the interior point's own test: residuals within the tolerances,
+//! slacks in their cones, multipliers in theirs. Otherwise (the set changed
+//! by more than a few rows, an apex, no convergence within a few
+//! iterations) the interior point runs as it would without the step, so
+//! the step changes the time, not the answer's quality.
 
 use super::{IpmSettings, Setup, cone_margin, inf_norm};
 use crate::qp::{ConicQp, QpSolution, QpStatus};
@@ -34,6 +40,9 @@ const MAX_CHANGES: usize = 8;
 /// The active set is updated only once every active cone's sphere residual
 /// `(|s_1|^2 - s_0^2) / 2` is within this fraction of `s_0^2`.
 const SPHERE_NEAR: f64 = 1e-2;
+/// A solution is accepted only with multipliers at most this multiple of
+/// the previous subproblem's largest.
+const MULTIPLIER_GROWTH: f64 = 2.0;
 /// Refinement steps per Newton iteration.
 const MAX_REFINE: usize = 4;
 /// The penalty on an active row, relative to the reduced matrix's diagonal
@@ -103,6 +112,8 @@ impl Setup {
         // cone joins the set, one whose multiplier is negative leaves);
         // done when an update changes nothing and the point passes the
         // test.
+        // The previous subproblem's largest multiplier.
+        let zprev = inf_norm(&self.w.z).max(inf_norm(&self.w.y));
         let mut newton = 0u32;
         loop {
             self.active_point(&mut a, q, h, be, false);
@@ -119,7 +130,13 @@ impl Setup {
                 let pres = inf_norm(&a.f2).max(a.viol);
                 let gap: f64 = a.s.iter().zip(&a.z).map(|(s, z)| s * z).sum();
                 let signs = (0..nbk).all(|bi| !a.active[bi] || a.lam[bi] >= -tol_d);
-                if dres <= tol_d
+                // (A jump in the multipliers means a degenerate active set,
+                // where the step's are an extreme point of the multipliers'
+                // set and the interior point's the central one the SQP's
+                // penalty rule expects.)
+                let bounded =
+                    inf_norm(&a.z).max(inf_norm(&a.y)) <= MULTIPLIER_GROWTH * zprev.max(tol_d);
+                if bounded && dres <= tol_d
                     && pres <= tol_p
                     && gap.abs() <= set.tol_gap * (1.0 + a.pobj.abs())
                     && signs
