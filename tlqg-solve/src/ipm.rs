@@ -2017,7 +2017,10 @@ mod tests {
             let size = 1.0 + inf_norm(&a.z) + inf_norm(&a.x);
             assert!(kkt(&r2.qp(), &a.x, &a.z) < 1e-8 * size, "seed {seed}");
             let (ja, jc) = (objective(&r2.qp(), &a.x), objective(&r2.qp(), &c.x));
-            assert!((ja - jc).abs() < 1e-7 * (1.0 + jc.abs()), "seed {seed}: {ja} vs {jc}");
+            assert!(
+                (ja - jc).abs() < 1e-7 * (1.0 + jc.abs()),
+                "seed {seed}: {ja} vs {jc}"
+            );
             assert_eq!(ipm.active_set.0 + ipm.active_set.1, 1, "seed {seed}");
         }
     }

@@ -40,6 +40,9 @@ const MAX_CHANGES: usize = 8;
 /// The active set is updated only once every active cone's sphere residual
 /// `(|s_1|^2 - s_0^2) / 2` is within this fraction of `s_0^2`.
 const SPHERE_NEAR: f64 = 1e-2;
+/// A block whose slack margin and multiplier are both below this multiple
+/// of `1 + max |z|` is weakly active, and the step is not tried.
+const WEAK: f64 = 1e-8;
 /// A solution is accepted only with multipliers at most this multiple of
 /// the previous subproblem's largest.
 const MULTIPLIER_GROWTH: f64 = 2.0;
@@ -70,10 +73,18 @@ impl Setup {
         // The active set and the multipliers of the previous solution:
         // a block is active if its multiplier exceeds its slack's distance
         // to the cone's boundary (at a solution one of them is ~0).
+        let zscale = inf_norm(&self.w.z);
         for (bi, b) in self.blocks.iter().enumerate() {
             let r = b.start..b.start + b.dim;
             let (s, z) = (&self.w.s[r.clone()], &self.w.z[r]);
             let active = z[0] > cone_margin(s);
+            if z[0].max(cone_margin(s)) < WEAK * (1.0 + zscale) {
+                // Weakly active (slack and multiplier both ~0): the
+                // interior point's central solution, not a vertex, is the
+                // one the SQP's iterates were measured with.
+                self.a = a;
+                return None;
+            }
             if active && b.dim > 1 && s[0] <= cone_margin(z) {
                 // The slack at the cone's apex: not covered.
                 self.a = a;
@@ -97,7 +108,8 @@ impl Setup {
                 a.x.copy_from_slice(&self.w.x);
             }
             self.active_point(&mut a, q, h, be, false);
-            *w = (inf_norm(&a.f1) / (1.0 + nq)).max(inf_norm(&a.f2).max(inf_norm(&a.fc)) / (1.0 + nb));
+            *w = (inf_norm(&a.f1) / (1.0 + nq))
+                .max(inf_norm(&a.f2).max(inf_norm(&a.fc)) / (1.0 + nb));
         }
         if !(worst[1] < worst[0]) {
             a.x.iter_mut().for_each(|v| *v = 0.0);
@@ -136,7 +148,8 @@ impl Setup {
                 // penalty rule expects.)
                 let bounded =
                     inf_norm(&a.z).max(inf_norm(&a.y)) <= MULTIPLIER_GROWTH * zprev.max(tol_d);
-                if bounded && dres <= tol_d
+                if bounded
+                    && dres <= tol_d
                     && pres <= tol_p
                     && gap.abs() <= set.tol_gap * (1.0 + a.pobj.abs())
                     && signs
@@ -500,5 +513,3 @@ impl ActiveWork {
         }
     }
 }
-
-
