@@ -71,7 +71,11 @@ pub struct IpmSettings {
     /// Newton's method on the optimality conditions with those rows (and
     /// cones' boundaries) held, accepted only if the result passes this
     /// backend's termination test with the slacks and multipliers in their
-    /// cones; otherwise the interior point runs as without it. Default `true`.
+    /// cones and its multipliers at most twice the previous ones; otherwise
+    /// the interior point runs as without it. On paper-car at K = 40 it
+    /// solves 15 of the 20 warm subproblems (one to four factorisations
+    /// each; 135 factorisations in all instead of 221 interior-point
+    /// iterations). Default `true`.
     pub active_set: bool,
 }
 

@@ -111,7 +111,8 @@ impl Setup {
             *w = (inf_norm(&a.f1) / (1.0 + nq))
                 .max(inf_norm(&a.f2).max(inf_norm(&a.fc)) / (1.0 + nb));
         }
-        if !(worst[1] < worst[0]) {
+        let previous_better = worst[1] < worst[0];
+        if !previous_better {
             a.x.iter_mut().for_each(|v| *v = 0.0);
         }
         let scale = (0..n)
