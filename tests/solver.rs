@@ -115,8 +115,9 @@ fn k_sweep_converges_within_fifty_iterations() {
 }
 
 /// The default subproblem backend (the interior point with a cached
-/// factorisation) and Clarabel take the SQP through the same iterates to
-/// the same plan, every subproblem solved by the interior point itself.
+/// factorisation and the active-set step) and Clarabel take the SQP through
+/// the same iterates to the same plan, every subproblem solved by the
+/// interior point itself; so does the interior point without the step.
 #[test]
 fn both_subproblem_backends_give_the_same_plan() {
     use tlqg::solve::{ClarabelBackend, IpmBackend};
@@ -147,6 +148,29 @@ fn both_subproblem_backends_give_the_same_plan() {
     for (ua, ub) in a.controls.iter().zip(&b.controls) {
         assert!((ua - ub).norm() < 1e-6);
     }
+    // The active-set step solves most warm subproblems (15 of 20 when
+    // measured), and the interior point alone gives the same plan.
+    assert!(ipm.active_set.0 >= 10, "{:?}", ipm.active_set);
+    let mut plain = IpmBackend::with_settings(tlqg::solve::IpmSettings {
+        active_set: false,
+        ..Default::default()
+    })
+    .unwrap();
+    let c = solve_with(
+        &problem,
+        &Settings::default(),
+        InitialGuess::Default,
+        &mut (),
+        &mut plain,
+    )
+    .unwrap();
+    assert_eq!(plain.active_set, (0, 0));
+    assert_eq!(c.iterations, a.iterations);
+    assert!((a.objective - c.objective).abs() < 1e-10);
+    for (ua, uc) in a.controls.iter().zip(&c.controls) {
+        assert!((ua - uc).norm() < 1e-6);
+    }
+    assert!(ipm.iterations < plain.iterations);
 }
 
 /// Point model with a linear sensor: the covariances do not depend on the
