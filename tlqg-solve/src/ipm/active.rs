@@ -54,7 +54,7 @@ const PENALTY: f64 = 1e8;
 
 impl Setup {
     /// The active-set step on the prepared subproblem (right-hand sides
-    /// `h`, `be`), from the previous solution in `w.s`, `w.z`, `w.y`. On
+    /// `h`, `be`), from the previous solution in `w.x`, `w.s`, `w.z`, `w.y`. On
     /// success leaves that solution in `w.x, w.y, w.z, w.s` and returns it;
     /// `None` leaves `w.x, w.y, w.z, w.s` as they were.
     pub(super) fn active_set(
@@ -120,12 +120,10 @@ impl Setup {
             .fold(1.0f64, f64::max);
         let reg = set.regularization;
         let mut out = None;
-        // Newton's method on the working set until its equations nearly
-        // hold, then a primal-dual active-set update (a violated row or
-        // cone joins the set, one whose multiplier is negative leaves);
-        // done when an update changes nothing and the point passes the
-        // test.
-        // The previous subproblem's largest multiplier.
+        // Newton's method on the working set, tested against the interior
+        // point's criteria once the residuals are small, with an active-set
+        // update before each iteration. The previous subproblem's largest
+        // multiplier bounds the accepted ones.
         let zprev = inf_norm(&self.w.z).max(inf_norm(&self.w.y));
         let mut newton = 0u32;
         loop {
