@@ -397,7 +397,7 @@ impl Setup {
             self.ineq.mul(&self.w.sol[..n], &mut a.g);
             for (bi, b) in self.blocks.iter().enumerate() {
                 if a.active[bi] {
-                    let cx = self.c_dot(a, bi, b.start, b.dim);
+                    let cx = self.c_dot(a, b.start, b.dim);
                     a.dw[bi] += a.rho[bi] * (cx - a.r3[bi]);
                 }
             }
@@ -410,7 +410,7 @@ impl Setup {
                     a.r3[bi] = 0.0;
                     continue;
                 }
-                let cx = self.c_dot(a, bi, b.start, b.dim);
+                let cx = self.c_dot(a, b.start, b.dim);
                 a.r3[bi] = -a.fc[bi] - cx;
                 if b.dim == 1 {
                     a.u[b.start] = a.dw[bi];
@@ -445,10 +445,9 @@ impl Setup {
         false
     }
 
-    /// `C_b v` for block `bi` from `a.g = G v`: the row itself for a
+    /// `C_b v` for the block of rows `start..start + dim` from `a.g = G v`: the row itself for a
     /// non-negative row, `-(D s)^T (G_b v)` for a cone.
-    fn c_dot(&self, a: &ActiveWork, bi: usize, start: usize, dim: usize) -> f64 {
-        let _ = bi;
+    fn c_dot(&self, a: &ActiveWork, start: usize, dim: usize) -> f64 {
         if dim == 1 {
             return a.g[start];
         }
