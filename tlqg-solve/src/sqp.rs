@@ -792,12 +792,20 @@ where
         let nwin = l.nwin();
         let exact = self.set.hessian == HessianMode::Exact;
         let mut windows = Vec::with_capacity(l.k);
+        // Window positions of the stage vectors' entries.
+        let wm: Vec<usize> = (0..l.nw()).map(|a| l.wmap(a)).collect();
+        let vm: Vec<usize> = (0..l.nv()).map(|a| l.vmap(a)).collect();
+        let mut wd = [0.0; NX];
+        let mut wc = vec![0.0; l.m];
+        let mut wts = vec![0.0; 1 + l.nk + l.ng];
         for t in 1..=l.k {
             let mut hw = DMatrix::zeros(nwin, nwin);
             let c = &mut self.stages[t - 1];
             if exact {
                 // Dynamics: -lambda_dyn . f over (x_{t-1}, u_{t-1}), second-order forward.
-                let wd: Vec<f64> = (0..NX).map(|i| -self.y[l.dyn_row(t) + i]).collect();
+                for (i, v) in wd.iter_mut().enumerate() {
+                    *v = -self.y[l.dyn_row(t) + i];
+                }
                 hessian_weighted(
                     &DynamicsFn::<M, NX, NU>(prob.model.dynamics()),
                     &c.w[..NX + NU],
@@ -809,7 +817,9 @@ where
                 );
                 // Covariance: -lambda_cov . Phi over w, forward over reverse,
                 // with the model's derivatives taken by `eval_first` here.
-                let wc: Vec<f64> = (0..l.m).map(|i| -self.y[l.cov_row(t) + i]).collect();
+                for (i, v) in wc.iter_mut().enumerate() {
+                    *v = -self.y[l.cov_row(t) + i];
+                }
                 debug_assert_eq!(self.taylors[t - 1].point(), &c.w[..]);
                 prob.model.covariance_step_hessian_at(
                     &self.taylors[t - 1],
@@ -821,18 +831,26 @@ where
                 if c.shess.iter().chain(c.dhess.iter()).any(|v| !v.is_finite()) {
                     return Err(non_finite("Hessian of the dynamics or covariance step", t));
                 }
-                for a in 0..NX + NU {
-                    for b2 in 0..NX + NU {
-                        c.shess[(a, b2)] += c.dhess[(a, b2)];
+                let (nw, nd) = (l.nw(), NX + NU);
+                let (sh, dh) = (c.shess.as_mut_slice(), c.dhess.as_slice());
+                for b2 in 0..nd {
+                    for (s, &d) in sh[b2 * nw..b2 * nw + nd].iter_mut().zip(&dh[b2 * nd..]) {
+                        *s += d;
                     }
                 }
-                for a in 0..l.nw() {
-                    for b2 in 0..l.nw() {
-                        hw[(l.wmap(a), l.wmap(b2))] += c.shess[(a, b2)];
+                // (Column-major: entry (a, b) at a + b * rows.)
+                let hv = hw.as_mut_slice();
+                for (b2, &wb) in wm.iter().enumerate() {
+                    let (col, dst) = (
+                        &sh[b2 * nw..(b2 + 1) * nw],
+                        &mut hv[wb * nwin..(wb + 1) * nwin],
+                    );
+                    for (&v, &wa) in col.iter().zip(&wm) {
+                        dst[wa] += v;
                     }
                 }
             }
-            let mut wts = vec![0.0; 1 + l.nk + l.ng];
+            wts.fill(0.0);
             wts[0] = 1.0;
             if exact {
                 for j in 0..l.nk {
@@ -854,9 +872,14 @@ where
             if c.ohess.iter().any(|v| !v.is_finite()) {
                 return Err(non_finite("Hessian of the cost or constraints", t));
             }
-            for a in 0..l.nv() {
-                for b2 in 0..l.nv() {
-                    hw[(l.vmap(a), l.vmap(b2))] += c.ohess[(a, b2)];
+            let (nv, oh, hv) = (l.nv(), c.ohess.as_slice(), hw.as_mut_slice());
+            for (b2, &vb) in vm.iter().enumerate() {
+                let (col, dst) = (
+                    &oh[b2 * nv..(b2 + 1) * nv],
+                    &mut hv[vb * nwin..(vb + 1) * nwin],
+                );
+                for (&v, &va) in col.iter().zip(&vm) {
+                    dst[va] += v;
                 }
             }
             windows.push(hw);
