@@ -32,10 +32,8 @@ use crate::ldl::Ldl;
 use crate::qp::{ClarabelBackend, Cone, ConicBackend, ConicQp, QpSolution, QpStatus};
 use crate::sparse::RowPattern;
 
-use faer::Side;
-use faer::sparse::linalg::cholesky::{
-    CholeskySymbolicParams, SymmetricOrdering, factorize_symbolic_cholesky,
-};
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::sparse::linalg::amd;
 use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
 
 /// Settings of [`IpmBackend`].
@@ -519,29 +517,42 @@ impl Setup {
                 pairs.push((i, j));
             }
         }
-        // P's entries by row, both triangles: (row, column, index in P's values).
-        let mut full: Vec<(usize, usize, usize)> = Vec::with_capacity(2 * pri.len());
+        // P's entries by row, both triangles: (column, index in P's values)
+        // per row, in ascending columns (bucketed by row: the upper
+        // triangle's columns arrive in order, the mirrored lower entries
+        // of a row come from earlier columns, so only short rows are sorted).
+        let mut f_ptr = vec![0usize; n + 1];
         for j in 0..n {
-            for k in pcp[j]..pcp[j + 1] {
-                let i = pri[k];
-                full.push((i, j, k));
+            for &i in &pri[pcp[j]..pcp[j + 1]] {
+                f_ptr[i + 1] += 1;
                 if i != j {
-                    full.push((j, i, k));
+                    f_ptr[j + 1] += 1;
                 }
             }
-        }
-        full.sort_unstable();
-        let mut f_ptr = vec![0usize; n + 1];
-        for &(i, _, _) in &full {
-            f_ptr[i + 1] += 1;
         }
         for i in 0..n {
             f_ptr[i + 1] += f_ptr[i];
         }
+        let mut fill = f_ptr.clone();
+        let mut full = vec![(0usize, 0usize); f_ptr[n]];
+        for j in 0..n {
+            for k in pcp[j]..pcp[j + 1] {
+                let i = pri[k];
+                full[fill[i]] = (j, k);
+                fill[i] += 1;
+                if i != j {
+                    full[fill[j]] = (i, k);
+                    fill[j] += 1;
+                }
+            }
+        }
+        for i in 0..n {
+            full[f_ptr[i]..f_ptr[i + 1]].sort_unstable();
+        }
         let p_full = Rows::new(
             f_ptr,
+            full.iter().map(|e| e.0).collect(),
             full.iter().map(|e| e.1).collect(),
-            full.iter().map(|e| e.2).collect(),
             n,
         );
         for e in 0..ne {
@@ -559,27 +570,34 @@ impl Setup {
         }
         // Fill-reducing order (AMD, by faer), once; the reduced matrix is
         // then stored and factored in that order.
-        let (k_colptr0, k_rowidx0) = upper_csc(nk, &mut pairs.clone());
+        let (k_colptr0, k_rowidx0) = upper_csc(nk, &pairs);
         let ksym = SymbolicSparseColMatRef::new_checked(nk, nk, &k_colptr0, None, &k_rowidx0);
-        let ordering = factorize_symbolic_cholesky(
+        // (The ordering alone, as `factorize_symbolic_cholesky` computes
+        // it with `SymmetricOrdering::Amd` and default parameters, without
+        // that function's symbolic factor: the factor here is `Ldl`'s.)
+        let mut perm = vec![0usize; nk];
+        let mut perm_inv = vec![0usize; nk];
+        let mut mem = MemBuffer::try_new(amd::order_maybe_unsorted_scratch::<usize>(
+            nk,
+            k_rowidx0.len(),
+        ))
+        .ok()?;
+        amd::order_maybe_unsorted(
+            &mut perm,
+            &mut perm_inv,
             ksym,
-            Side::Upper,
-            SymmetricOrdering::Amd,
-            CholeskySymbolicParams::default(),
+            amd::Control::default(),
+            MemStack::new(&mut mem),
         )
         .ok()?;
-        let perm_inv: Vec<usize> = match ordering.perm() {
-            Some(p) => p.arrays().1.to_vec(),
-            None => (0..nk).collect(),
-        };
-        let mut permuted: Vec<(usize, usize)> = pairs
+        let permuted: Vec<(usize, usize)> = pairs
             .iter()
             .map(|&(i, j)| {
                 let (a, b) = (perm_inv[i], perm_inv[j]);
                 (a.min(b), a.max(b))
             })
             .collect();
-        let (k_colptr, k_rowidx) = upper_csc(nk, &mut permuted);
+        let (k_colptr, k_rowidx) = upper_csc(nk, &permuted);
         let pos = |i: usize, j: usize| -> usize {
             let (a, b) = (perm_inv[i], perm_inv[j]);
             let (i, j) = (a.min(b), a.max(b));
@@ -1359,17 +1377,41 @@ fn w2_mul(wbar: &[f64], eta: f64, v: &[f64], out: &mut [f64]) {
 
 /// The upper-triangle CSC pattern of `pairs` (`(row, col)`, `row <= col`),
 /// sorted and deduplicated in place.
-fn upper_csc(n: usize, pairs: &mut Vec<(usize, usize)>) -> (Vec<usize>, Vec<usize>) {
-    pairs.sort_unstable_by_key(|&(i, j)| (j, i));
-    pairs.dedup();
-    let mut col_ptr = vec![0usize; n + 1];
-    for &(_, j) in pairs.iter() {
-        col_ptr[j + 1] += 1;
+fn upper_csc(n: usize, pairs: &[(usize, usize)]) -> (Vec<usize>, Vec<usize>) {
+    // Bucketed by column, then each column's rows sorted and deduplicated
+    // (the pattern of sorting all pairs by (column, row), in O(pairs) plus
+    // the short per-column sorts).
+    let mut start = vec![0usize; n + 1];
+    for &(_, j) in pairs {
+        start[j + 1] += 1;
     }
     for j in 0..n {
-        col_ptr[j + 1] += col_ptr[j];
+        start[j + 1] += start[j];
     }
-    (col_ptr, pairs.iter().map(|&(i, _)| i).collect())
+    let mut next = start.clone();
+    let mut rows = vec![0usize; pairs.len()];
+    for &(i, j) in pairs {
+        rows[next[j]] = i;
+        next[j] += 1;
+    }
+    let mut col_ptr = vec![0usize; n + 1];
+    let mut out = 0;
+    for j in 0..n {
+        let col = &mut rows[start[j]..start[j + 1]];
+        col.sort_unstable();
+        let mut last = None;
+        for k in start[j]..start[j + 1] {
+            let i = rows[k];
+            if last != Some(i) {
+                rows[out] = i;
+                out += 1;
+                last = Some(i);
+            }
+        }
+        col_ptr[j + 1] = out;
+    }
+    rows.truncate(out);
+    (col_ptr, rows)
 }
 
 /// `out = P x` for `P` given by its upper triangle (the tests' reference).
@@ -1862,6 +1904,30 @@ mod tests {
             for (new, &old) in order.iter().enumerate() {
                 assert_eq!(a.z[old], b.z[new], "seed {seed} row {old}");
             }
+        }
+    }
+
+    /// `upper_csc` is the pattern of the pairs sorted by (column, row)
+    /// without duplicates, whatever their order and repetitions.
+    #[test]
+    fn upper_csc_matches_the_sorted_pairs() {
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        for n in [1usize, 2, 7, 40] {
+            let mut pairs: Vec<(usize, usize)> = (0..n).map(|i| (i, i)).collect();
+            for _ in 0..5 * n {
+                let (a, b) = (rng.random_range(0..n), rng.random_range(0..n));
+                pairs.push((a.min(b), a.max(b)));
+            }
+            let (cp, ri) = upper_csc(n, &pairs);
+            let mut sorted = pairs.clone();
+            sorted.sort_unstable_by_key(|&(i, j)| (j, i));
+            sorted.dedup();
+            assert_eq!(ri, sorted.iter().map(|p| p.0).collect::<Vec<_>>());
+            for j in 0..n {
+                let count = sorted.iter().filter(|p| p.1 == j).count();
+                assert_eq!(cp[j + 1] - cp[j], count, "column {j}");
+            }
+            assert_eq!(cp[0], 0);
         }
     }
 
