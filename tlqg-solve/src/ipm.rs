@@ -518,9 +518,8 @@ impl Setup {
             }
         }
         // P's entries by row, both triangles: (column, index in P's values)
-        // per row, in ascending columns (bucketed by row: the upper
-        // triangle's columns arrive in order, the mirrored lower entries
-        // of a row come from earlier columns, so only short rows are sorted).
+        // per row, in ascending columns (bucketed by row, then each row
+        // sorted).
         let mut f_ptr = vec![0usize; n + 1];
         for j in 0..n {
             for &i in &pri[pcp[j]..pcp[j + 1]] {
@@ -1375,12 +1374,11 @@ fn w2_mul(wbar: &[f64], eta: f64, v: &[f64], out: &mut [f64]) {
     }
 }
 
-/// The upper-triangle CSC pattern of `pairs` (`(row, col)`, `row <= col`),
-/// sorted and deduplicated in place.
+/// The upper-triangle CSC pattern of `pairs` (`(row, col)`, `row <= col`,
+/// in any order, repeats allowed): each column's rows ascending, each once.
 fn upper_csc(n: usize, pairs: &[(usize, usize)]) -> (Vec<usize>, Vec<usize>) {
     // Bucketed by column, then each column's rows sorted and deduplicated
-    // (the pattern of sorting all pairs by (column, row), in O(pairs) plus
-    // the short per-column sorts).
+    // (what sorting all pairs by (column, row) gives, without that sort).
     let mut start = vec![0usize; n + 1];
     for &(_, j) in pairs {
         start[j + 1] += 1;

@@ -441,6 +441,22 @@ impl Emit<'_> {
     }
 }
 
+/// Adds the column-major `n x n` matrix `src` (`n = map.len()`) into the
+/// column-major `nwin x nwin` window `dst`, entry `(a, b)` at
+/// `(map[a], map[b])`.
+fn scatter_add(src: &[f64], map: &[usize], dst: &mut [f64], nwin: usize) {
+    let n = map.len();
+    for (b, &wb) in map.iter().enumerate() {
+        let (col, out) = (
+            &src[b * n..(b + 1) * n],
+            &mut dst[wb * nwin..(wb + 1) * nwin],
+        );
+        for (&v, &wa) in col.iter().zip(map) {
+            out[wa] += v;
+        }
+    }
+}
+
 fn non_finite(what: &str, step: usize) -> Status {
     Status::NonFiniteEvaluation {
         step,
@@ -838,17 +854,7 @@ where
                         *s += d;
                     }
                 }
-                // (Column-major: entry (a, b) at a + b * rows.)
-                let hv = hw.as_mut_slice();
-                for (b2, &wb) in wm.iter().enumerate() {
-                    let (col, dst) = (
-                        &sh[b2 * nw..(b2 + 1) * nw],
-                        &mut hv[wb * nwin..(wb + 1) * nwin],
-                    );
-                    for (&v, &wa) in col.iter().zip(&wm) {
-                        dst[wa] += v;
-                    }
-                }
+                scatter_add(sh, &wm, hw.as_mut_slice(), nwin);
             }
             wts.fill(0.0);
             wts[0] = 1.0;
@@ -872,16 +878,7 @@ where
             if c.ohess.iter().any(|v| !v.is_finite()) {
                 return Err(non_finite("Hessian of the cost or constraints", t));
             }
-            let (nv, oh, hv) = (l.nv(), c.ohess.as_slice(), hw.as_mut_slice());
-            for (b2, &vb) in vm.iter().enumerate() {
-                let (col, dst) = (
-                    &oh[b2 * nv..(b2 + 1) * nv],
-                    &mut hv[vb * nwin..(vb + 1) * nwin],
-                );
-                for (&v, &va) in col.iter().zip(&vm) {
-                    dst[va] += v;
-                }
-            }
+            scatter_add(c.ohess.as_slice(), &vm, hw.as_mut_slice(), nwin);
             windows.push(hw);
         }
         Ok(windows)
