@@ -452,28 +452,13 @@ impl Setup {
         }
         let asym = qp.a.symbolic();
         let (acp, ari) = (asym.col_ptr(), asym.row_idx());
-        let mut e_cnt = vec![0usize; ne + 1];
-        let mut g_cnt = vec![0usize; ni + 1];
-        for &row in ari {
-            let (eq, i) = kind[row];
-            if eq {
-                e_cnt[i + 1] += 1;
-            } else {
-                g_cnt[i + 1] += 1;
-            }
-        }
-        for i in 0..ne {
-            e_cnt[i + 1] += e_cnt[i];
-        }
-        for i in 0..ni {
-            g_cnt[i + 1] += g_cnt[i];
-        }
-        let (e_ptr, g_ptr) = (e_cnt.clone(), g_cnt.clone());
+        let e_ptr = starts(ne, ari.iter().filter(|&&r| kind[r].0).map(|&r| kind[r].1));
+        let g_ptr = starts(ni, ari.iter().filter(|&&r| !kind[r].0).map(|&r| kind[r].1));
         let mut e_col = vec![0; e_ptr[ne]];
         let mut e_src = vec![0; e_ptr[ne]];
         let mut g_col = vec![0; g_ptr[ni]];
         let mut g_src = vec![0; g_ptr[ni]];
-        let (mut e_next, mut g_next) = (e_cnt, g_cnt);
+        let (mut e_next, mut g_next) = (e_ptr.clone(), g_ptr.clone());
         for j in 0..n {
             for k in acp[j]..acp[j + 1] {
                 let (eq, i) = kind[ari[k]];
@@ -520,18 +505,15 @@ impl Setup {
         // P's entries by row, both triangles: (column, index in P's values)
         // per row, in ascending columns (bucketed by row, then each row
         // sorted).
-        let mut f_ptr = vec![0usize; n + 1];
-        for j in 0..n {
-            for &i in &pri[pcp[j]..pcp[j + 1]] {
-                f_ptr[i + 1] += 1;
-                if i != j {
-                    f_ptr[j + 1] += 1;
-                }
-            }
-        }
-        for i in 0..n {
-            f_ptr[i + 1] += f_ptr[i];
-        }
+        // (Entry (i, j) lies in row i and, mirrored, in row j.)
+        let f_ptr = starts(
+            n,
+            (0..n).flat_map(|j| {
+                pri[pcp[j]..pcp[j + 1]]
+                    .iter()
+                    .flat_map(move |&i| [i, j].into_iter().take(if i == j { 1 } else { 2 }))
+            }),
+        );
         let mut fill = f_ptr.clone();
         let mut full = vec![(0usize, 0usize); f_ptr[n]];
         for j in 0..n {
@@ -1374,18 +1356,25 @@ fn w2_mul(wbar: &[f64], eta: f64, v: &[f64], out: &mut [f64]) {
     }
 }
 
+/// Bucket pointers of `keys` (each below `n`): `ptr[k]..ptr[k + 1]` is
+/// where key `k`'s entries go when laid out by key, in order of arrival.
+fn starts(n: usize, keys: impl IntoIterator<Item = usize>) -> Vec<usize> {
+    let mut ptr = vec![0usize; n + 1];
+    for k in keys {
+        ptr[k + 1] += 1;
+    }
+    for k in 0..n {
+        ptr[k + 1] += ptr[k];
+    }
+    ptr
+}
+
 /// The upper-triangle CSC pattern of `pairs` (`(row, col)`, `row <= col`,
 /// in any order, repeats allowed): each column's rows ascending, each once.
 fn upper_csc(n: usize, pairs: &[(usize, usize)]) -> (Vec<usize>, Vec<usize>) {
     // Bucketed by column, then each column's rows sorted and deduplicated
     // (what sorting all pairs by (column, row) gives, without that sort).
-    let mut start = vec![0usize; n + 1];
-    for &(_, j) in pairs {
-        start[j + 1] += 1;
-    }
-    for j in 0..n {
-        start[j + 1] += start[j];
-    }
+    let start = starts(n, pairs.iter().map(|p| p.1));
     let mut next = start.clone();
     let mut rows = vec![0usize; pairs.len()];
     for &(i, j) in pairs {

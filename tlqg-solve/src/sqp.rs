@@ -811,6 +811,7 @@ where
         // Window positions of the stage vectors' entries.
         let wm: Vec<usize> = (0..l.nw()).map(|a| l.wmap(a)).collect();
         let vm: Vec<usize> = (0..l.nv()).map(|a| l.vmap(a)).collect();
+        let dm: Vec<usize> = (0..NX + NU).collect();
         let mut wd = [0.0; NX];
         let mut wc = vec![0.0; l.m];
         let mut wts = vec![0.0; 1 + l.nk + l.ng];
@@ -847,14 +848,9 @@ where
                 if c.shess.iter().chain(c.dhess.iter()).any(|v| !v.is_finite()) {
                     return Err(non_finite("Hessian of the dynamics or covariance step", t));
                 }
-                let (nw, nd) = (l.nw(), NX + NU);
-                let (sh, dh) = (c.shess.as_mut_slice(), c.dhess.as_slice());
-                for b2 in 0..nd {
-                    for (s, &d) in sh[b2 * nw..b2 * nw + nd].iter_mut().zip(&dh[b2 * nd..]) {
-                        *s += d;
-                    }
-                }
-                scatter_add(sh, &wm, hw.as_mut_slice(), nwin);
+                // (x_{t-1}, u_{t-1}) lead the stage vector `w`.
+                scatter_add(c.dhess.as_slice(), &dm, c.shess.as_mut_slice(), l.nw());
+                scatter_add(c.shess.as_slice(), &wm, hw.as_mut_slice(), nwin);
             }
             wts.fill(0.0);
             wts[0] = 1.0;
