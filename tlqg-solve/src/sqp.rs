@@ -378,6 +378,12 @@ pub(crate) struct Sqp<'a, M, S, C, G, const NX: usize, const NU: usize> {
 
     /// Feedback gains `du = -K ds` of the last convexification sweep.
     pub(crate) gains: Vec<DMatrix<f64>>,
+    /// The convexification sweep's buffers.
+    pub(crate) sweep: Sweep,
+    /// Buffers for the stage windows of [`Sqp::eval_hessians`] and their
+    /// augmented copies in [`Sqp::subproblem`], reused across iterations.
+    pub(crate) windows: Vec<DMatrix<f64>>,
+    pub(crate) aug_windows: Vec<DMatrix<f64>>,
     /// Whether the line search's trial controls follow the gains (the
     /// default) or move open loop.
     pub(crate) feedback_trials: bool,
@@ -596,6 +602,9 @@ where
             reg: set.regularization,
             mu: 0.0,
             gains: vec![DMatrix::zeros(NU, NX + sym_len(NX)); lay.k],
+            sweep: Sweep::default(),
+            windows: Vec::new(),
+            aug_windows: Vec::new(),
             feedback_trials: true,
             gaps: 0.0,
             skip_aug: Vec::new(),
@@ -763,11 +772,14 @@ where
                 }
             }
         }
-        let mut lx_next = vec![0.0; NX];
+        let mut lx_next = [0.0; NX];
         let mut lp_next = vec![0.0; m];
+        let (mut rp, mut lp) = (vec![0.0; m], vec![0.0; m]);
+        let mut rx = [0.0; NX];
+        let mut lx = [0.0; NX];
         for t in (1..=k).rev() {
-            let mut rp = r[l.col_p(t)..l.col_p(t) + m].to_vec();
-            let mut rx = r[l.col_x(t)..l.col_x(t) + NX].to_vec();
+            rp.copy_from_slice(&r[l.col_p(t)..l.col_p(t) + m]);
+            rx.copy_from_slice(&r[l.col_x(t)..l.col_x(t) + NX]);
             if t < k {
                 let sj = &self.stages[t].sjac;
                 for i in 0..m {
@@ -784,19 +796,23 @@ where
                     }
                 }
             }
-            let lp: Vec<f64> = rp.iter().map(|v| -v).collect();
+            for (o, v) in lp.iter_mut().zip(&rp) {
+                *o = -v;
+            }
             let sj = &self.stages[t - 1].sjac;
             for i in 0..NX {
                 for rr in 0..m {
                     rx[i] -= sj[(NX + rr, NX + NU + m + i)] * lp[rr];
                 }
             }
-            let lx: Vec<f64> = rx.iter().map(|v| -v).collect();
+            for (o, v) in lx.iter_mut().zip(&rx) {
+                *o = -v;
+            }
             let (dr, cr) = (l.dyn_row(t), l.cov_row(t));
             self.y[dr..dr + NX].copy_from_slice(&lx);
             self.y[cr..cr + m].copy_from_slice(&lp);
             lx_next = lx;
-            lp_next = lp;
+            std::mem::swap(&mut lp_next, &mut lp);
         }
     }
 
@@ -807,7 +823,9 @@ where
         let l = self.lay.clone();
         let nwin = l.nwin();
         let exact = self.set.hessian == HessianMode::Exact;
-        let mut windows = Vec::with_capacity(l.k);
+        // (The buffers of the previous iteration's windows, when returned.)
+        let mut windows = std::mem::take(&mut self.windows);
+        windows.resize_with(l.k, || DMatrix::zeros(nwin, nwin));
         // Window positions of the stage vectors' entries.
         let wm: Vec<usize> = (0..l.nw()).map(|a| l.wmap(a)).collect();
         let vm: Vec<usize> = (0..l.nv()).map(|a| l.vmap(a)).collect();
@@ -815,8 +833,8 @@ where
         let mut wd = [0.0; NX];
         let mut wc = vec![0.0; l.m];
         let mut wts = vec![0.0; 1 + l.nk + l.ng];
-        for t in 1..=l.k {
-            let mut hw = DMatrix::zeros(nwin, nwin);
+        for (t, hw) in (1..=l.k).zip(windows.iter_mut()) {
+            hw.fill(0.0);
             let c = &mut self.stages[t - 1];
             if exact {
                 // Dynamics: -lambda_dyn . f over (x_{t-1}, u_{t-1}), second-order forward.
@@ -875,7 +893,6 @@ where
                 return Err(non_finite("Hessian of the cost or constraints", t));
             }
             scatter_add(c.ohess.as_slice(), &vm, hw.as_mut_slice(), nwin);
-            windows.push(hw);
         }
         Ok(windows)
     }
@@ -1052,15 +1069,25 @@ where
         backend: &mut dyn ConicBackend,
     ) -> Result<crate::qp::QpSolution, Status> {
         let te = Instant::now();
-        let mut windows = windows.to_vec();
+        let mut aw = std::mem::take(&mut self.aug_windows);
+        aw.resize_with(windows.len(), || DMatrix::zeros(0, 0));
+        for (d, w) in aw.iter_mut().zip(windows) {
+            if d.shape() == w.shape() {
+                d.copy_from(w);
+            } else {
+                *d = w.clone();
+            }
+        }
+        let mut windows = aw;
         let aug = self.apply_augmentation(augs, &mut windows);
         let mut qcorr = vec![0.0; self.lay.n];
-        let blocks = loop {
+        let mut sweep = std::mem::take(&mut self.sweep);
+        loop {
             let mut gains = std::mem::take(&mut self.gains);
-            let r = self.convexify(&windows, self.mu, &mut qcorr, &mut gains);
+            let ok = self.convexify(&windows, self.mu, &mut qcorr, &mut gains, &mut sweep);
             self.gains = gains;
-            if let Some(b) = r {
-                break b;
+            if ok {
+                break;
             }
             if self.mu >= 1e10 {
                 // Typically multipliers grown without bound while the
@@ -1081,8 +1108,10 @@ where
                 MU_GROWTH
             };
             self.mu = (self.mu * growth).max(1e-6);
-        };
-        let p = self.assemble_p(&blocks);
+        }
+        let p = self.assemble_p(&sweep.blocks);
+        self.sweep = sweep;
+        self.aug_windows = windows;
         let qqp: Vec<f64> = (0..self.lay.n)
             .map(|i| self.q[i] + qcorr[i] + aug[i])
             .collect();
@@ -1152,22 +1181,17 @@ where
         mu: f64,
         qcorr: &mut [f64],
         gains: &mut [DMatrix<f64>],
-    ) -> Option<Vec<DMatrix<f64>>> {
+        ws: &mut Sweep,
+    ) -> bool {
         let l = &self.lay;
         let m = l.m;
         let ns = NX + m;
         let nz = ns + NU;
-        let mut v = DMatrix::<f64>::zeros(ns, ns);
-        let mut blocks = vec![DMatrix::zeros(nz, nz); l.k];
-        let mut ws = ConvexifyWork {
-            m: DMatrix::zeros(ns, ns),
-            mf: DMatrix::zeros(ns, nz),
-            mc: vec![0.0; ns],
-            ft: vec![0.0; ns * nz],
-            q: DMatrix::zeros(nz, nz),
-            lin: vec![0.0; nz],
-        };
-        let (mut f, mut cbar) = (DMatrix::<f64>::zeros(ns, nz), vec![0.0; ns]);
+        ws.fit(l.k, ns, nz);
+        let Sweep {
+            blocks, v, f, cbar, ..
+        } = ws;
+        v.fill(0.0);
         qcorr.fill(0.0);
         for t in (1..=l.k).rev() {
             let sj = &self.stages[t - 1].sjac;
@@ -1276,11 +1300,18 @@ where
             // Smallest eigenvalue above the margin: Quu - margin I has a
             // Cholesky factor.
             if !quu.iter().all(|v| v.is_finite()) {
-                return None;
+                return false;
             }
             let margin = 1e-8 * quu.amax().max(1e-8);
-            (quu - SMatrix::<f64, NU, NU>::identity() * margin).cholesky()?;
-            let chol = quu.cholesky()?;
+            if (quu - SMatrix::<f64, NU, NU>::identity() * margin)
+                .cholesky()
+                .is_none()
+            {
+                return false;
+            }
+            let Some(chol) = quu.cholesky() else {
+                return false;
+            };
             // K = Quu^-1 Qus, column by column.
             let kg = &mut gains[t - 1];
             for j in 0..ns {
@@ -1327,10 +1358,10 @@ where
                 }
             }
             if !v.iter().all(|x| x.is_finite()) {
-                return None;
+                return false;
             }
         }
-        Some(blocks)
+        true
     }
 
     /// Emits the constraint matrix in its fixed order.
@@ -1689,6 +1720,7 @@ where
             // solve again without it.
             let augs = self.augmentation(&windows);
             let solved = self.subproblem(&windows, &a, &augs, backend);
+            self.windows = windows;
             let sol = match solved {
                 Ok(v) => v,
                 Err(s) => {
@@ -2408,8 +2440,19 @@ where
     out
 }
 
-/// Buffers of one convexification sweep (see [`Sqp::convexify`]).
-struct ConvexifyWork {
+/// The convexification sweep's result and buffers (see [`Sqp::convexify`]),
+/// kept across sweeps so that a sweep allocates nothing.
+#[derive(Default)]
+pub(crate) struct Sweep {
+    /// Per stage, the positive semidefinite block over
+    /// `(x_{t-1}, P_{t-1}, u_{t-1})` of the last successful sweep.
+    pub(crate) blocks: Vec<DMatrix<f64>>,
+    /// The cost-to-go Hessian `V` (`ns x ns`).
+    v: DMatrix<f64>,
+    /// The stage's linearised augmented dynamics `F` (`ns x nz`; its zero
+    /// blocks are never written) and offset `cbar`.
+    f: DMatrix<f64>,
+    cbar: Vec<f64>,
     /// `M = W22 + V` (`ns x ns`).
     m: DMatrix<f64>,
     /// `M F` (`ns x nz`).
@@ -2422,4 +2465,26 @@ struct ConvexifyWork {
     q: DMatrix<f64>,
     /// The stage's linear term.
     lin: Vec<f64>,
+}
+
+impl Sweep {
+    /// Sizes the buffers for `k` stages, `ns` augmented states and `nz =
+    /// ns + NU` stage variables (a no-op when they already are).
+    fn fit(&mut self, k: usize, ns: usize, nz: usize) {
+        if self.blocks.len() == k && self.f.shape() == (ns, nz) {
+            return;
+        }
+        *self = Self {
+            blocks: vec![DMatrix::zeros(nz, nz); k],
+            v: DMatrix::zeros(ns, ns),
+            f: DMatrix::zeros(ns, nz),
+            cbar: vec![0.0; ns],
+            m: DMatrix::zeros(ns, ns),
+            mf: DMatrix::zeros(ns, nz),
+            mc: vec![0.0; ns],
+            ft: vec![0.0; ns * nz],
+            q: DMatrix::zeros(nz, nz),
+            lin: vec![0.0; nz],
+        };
+    }
 }

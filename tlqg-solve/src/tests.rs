@@ -4,7 +4,7 @@
 
 use super::problem::{Problem, StageConstraints};
 use super::settings::Settings;
-use super::sqp::{InitialGuess, Sqp};
+use super::sqp::{InitialGuess, Sqp, Sweep};
 use nalgebra::{DMatrix, Matrix2, SVector, Vector2, Vector3};
 use tlqg_ad::{FdOptions, FdReport, Scalar, fd_jacobian};
 use tlqg_model::sym::{pack, sym_len, unpack};
@@ -262,12 +262,11 @@ fn convexification_is_exact_on_the_linearised_dynamics() {
     let mut qcorr = vec![0.0; l.n];
     let mut gains = vec![DMatrix::zeros(2, 3 + sym_len(3)); l.k];
     let mut mu = 0.0;
-    let blocks = loop {
-        if let Some(b) = s.convexify(&windows, mu, &mut qcorr, &mut gains) {
-            break b;
-        }
+    let mut sweep = Sweep::default();
+    while !s.convexify(&windows, mu, &mut qcorr, &mut gains, &mut sweep) {
         mu = (mu * 10.0f64).max(1e-6);
-    };
+    }
+    let blocks = sweep.blocks;
     // The shift mu adds mu/2 |du|^2 to the exact model.
     let ad = dense(&a);
     let mut r = noise(11);

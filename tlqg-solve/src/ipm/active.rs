@@ -105,6 +105,7 @@ impl Setup {
             if k == 0 {
                 a.x.iter_mut().for_each(|v| *v = 0.0);
             } else {
+                a.save();
                 a.x.copy_from_slice(&self.w.x);
             }
             self.active_point(&mut a, q, h, be, false);
@@ -113,7 +114,9 @@ impl Setup {
         }
         let previous_better = worst[1] < worst[0];
         if !previous_better {
+            // Back to x = 0 and its residuals.
             a.x.iter_mut().for_each(|v| *v = 0.0);
+            a.restore();
         }
         let scale = (0..n)
             .map(|i| self.kv_base[self.diag_pos[i]].abs())
@@ -126,8 +129,14 @@ impl Setup {
         // multiplier bounds the accepted ones.
         let zprev = inf_norm(&self.w.z).max(inf_norm(&self.w.y));
         let mut newton = 0u32;
+        // Whether `a`'s residuals are those of its current point (as they
+        // are on entry and after a rejected projection).
+        let mut current = true;
         loop {
-            self.active_point(&mut a, q, h, be, false);
+            if !current {
+                self.active_point(&mut a, q, h, be, false);
+            }
+            current = false;
             let dres = inf_norm(&a.f1);
             let pres = inf_norm(&a.f2).max(inf_norm(&a.fc));
             if !(dres.is_finite() && pres.is_finite()) {
@@ -136,6 +145,7 @@ impl Setup {
             // The interior point's test, on the projected point (only near
             // a solution: the projection moves it by about the residuals).
             if dres <= 1e3 * tol_d && pres <= 1e3 * tol_p {
+                a.save();
                 self.active_point(&mut a, q, h, be, true);
                 let dres = inf_norm(&a.f1);
                 let pres = inf_norm(&a.f2).max(a.viol);
@@ -156,7 +166,9 @@ impl Setup {
                     out = Some(newton);
                     break;
                 }
-                self.active_point(&mut a, q, h, be, false);
+                // The unprojected point's residuals (`active_point` reads
+                // only `x`, `y`, `lam` and the active set).
+                a.restore();
             }
             if newton as usize == MAX_NEWTON {
                 break;
@@ -482,9 +494,47 @@ pub(super) struct ActiveWork {
     u: Vec<f64>,
     viol: f64,
     pobj: f64,
+    /// A copy of what [`Setup::active_point`] writes (see [`ActiveWork::save`]).
+    saved: Box<Option<ActiveWork>>,
 }
 
 impl ActiveWork {
+    /// Saves the residuals and slacks [`Setup::active_point`] computed, so
+    /// that [`ActiveWork::restore`] brings them back without recomputing.
+    fn save(&mut self) {
+        let mut b = self.saved.take().unwrap_or_default();
+        for (dst, src) in [
+            (&mut b.s_raw, &self.s_raw),
+            (&mut b.s, &self.s),
+            (&mut b.z, &self.z),
+            (&mut b.f1, &self.f1),
+            (&mut b.f2, &self.f2),
+            (&mut b.fc, &self.fc),
+        ] {
+            dst.clone_from(src);
+        }
+        b.viol = self.viol;
+        b.pobj = self.pobj;
+        *self.saved = Some(b);
+    }
+
+    /// Restores what [`ActiveWork::save`] saved.
+    fn restore(&mut self) {
+        let b = self.saved.as_ref().as_ref().expect("restore without save");
+        for (dst, src) in [
+            (&mut self.s_raw, &b.s_raw),
+            (&mut self.s, &b.s),
+            (&mut self.z, &b.z),
+            (&mut self.f1, &b.f1),
+            (&mut self.f2, &b.f2),
+            (&mut self.fc, &b.fc),
+        ] {
+            dst.copy_from_slice(src);
+        }
+        self.viol = b.viol;
+        self.pobj = b.pobj;
+    }
+
     pub(super) fn new(n: usize, ne: usize, ni: usize, blocks: usize) -> Self {
         Self {
             active: vec![false; blocks],
@@ -508,6 +558,7 @@ impl ActiveWork {
             u: vec![0.0; ni],
             viol: 0.0,
             pobj: 0.0,
+            saved: Box::new(None),
         }
     }
 }
