@@ -833,7 +833,10 @@ where
         let mut wd = [0.0; NX];
         let mut wc = vec![0.0; l.m];
         let mut wts = vec![0.0; 1 + l.nk + l.ng];
-        for (t, hw) in (1..=l.k).zip(windows.iter_mut()) {
+        for t in 1..=l.k {
+            // (Owned while it is filled: the compiler then keeps its shape
+            // in registers.)
+            let mut hw = std::mem::take(&mut windows[t - 1]);
             hw.fill(0.0);
             let c = &mut self.stages[t - 1];
             if exact {
@@ -893,6 +896,7 @@ where
                 return Err(non_finite("Hessian of the cost or constraints", t));
             }
             scatter_add(c.ohess.as_slice(), &vm, hw.as_mut_slice(), nwin);
+            windows[t - 1] = hw;
         }
         Ok(windows)
     }
@@ -1181,187 +1185,204 @@ where
         mu: f64,
         qcorr: &mut [f64],
         gains: &mut [DMatrix<f64>],
-        ws: &mut Sweep,
+        sweep_out: &mut Sweep,
     ) -> bool {
         let l = &self.lay;
         let m = l.m;
         let ns = NX + m;
         let nz = ns + NU;
-        ws.fit(l.k, ns, nz);
+        sweep_out.fit(l.k, ns, nz);
+        // The buffers as locals for the sweep (as owned values the
+        // compiler keeps their shapes in registers), put back after it.
         let Sweep {
-            blocks, v, f, cbar, ..
-        } = ws;
+            mut blocks,
+            mut v,
+            mut f,
+            mut cbar,
+            work: mut ws,
+        } = std::mem::take(sweep_out);
         v.fill(0.0);
         qcorr.fill(0.0);
-        for t in (1..=l.k).rev() {
-            let sj = &self.stages[t - 1].sjac;
-            // Linearised augmented dynamics s_t = F z + cbar, z = (x_{t-1}, P_{t-1}, u_{t-1}).
-            // (The zero blocks of F are never written.)
-            for i in 0..NX {
-                for j in 0..NX {
-                    f[(i, j)] = sj[(i, j)];
-                }
-                for j in 0..NU {
-                    f[(i, ns + j)] = sj[(i, NX + j)];
-                }
-            }
-            let bx = SVector::<f64, NX>::from_fn(|i, _| self.b[l.dyn_row(t) + i]);
-            for i in 0..NX {
-                cbar[i] = bx[i];
-            }
-            for r in 0..m {
-                let row = NX + r;
-                let jxn = |i: usize| sj[(row, NX + NU + m + i)];
-                for j in 0..NX {
-                    let mut acc = sj[(row, j)];
-                    for i in 0..NX {
-                        acc += jxn(i) * sj[(i, j)];
-                    }
-                    f[(row, j)] = acc;
-                }
-                for j in 0..m {
-                    f[(row, NX + j)] = sj[(row, NX + NU + j)];
-                }
-                for j in 0..NU {
-                    let mut acc = sj[(row, NX + j)];
-                    for i in 0..NX {
-                        acc += jxn(i) * sj[(i, NX + j)];
-                    }
-                    f[(row, ns + j)] = acc;
-                }
-                let mut acc = self.b[l.cov_row(t) + r];
+        let ok = 'sweep: {
+            for t in (1..=l.k).rev() {
+                let sj = &self.stages[t - 1].sjac;
+                // Linearised augmented dynamics s_t = F z + cbar, z = (x_{t-1}, P_{t-1}, u_{t-1}).
+                // (The zero blocks of F are never written.)
                 for i in 0..NX {
-                    acc += jxn(i) * bx[i];
-                }
-                cbar[row] = acc;
-            }
-            // Window = T z + e with T = [I; F], e = [0; cbar]; with the
-            // window's blocks W11 (z, z), W12 (z, s), W21, W22 and M = W22 + V:
-            // Q = W11 + W12 F + F^T W21 + F^T M F, lin = W12 cbar + F^T M cbar.
-            let w = &windows[t - 1];
-            let (q, lin) = (&mut ws.q, &mut ws.lin);
-            for j in 0..ns {
-                for i in 0..ns {
-                    ws.m[(i, j)] = w[(nz + i, nz + j)] + v[(i, j)];
-                }
-            }
-            // mf = M F, mc = M cbar. (Column by column, each column a sum
-            // over k in ascending order, as a dot product per entry would
-            // be, but with the entries of a column updated together.)
-            {
-                let (mm, ff, mf) = (ws.m.as_slice(), f.as_slice(), ws.mf.as_mut_slice());
-                for j in 0..nz {
-                    let col = &mut mf[j * ns..(j + 1) * ns];
-                    col.fill(0.0);
-                    for k in 0..ns {
-                        let fkj = ff[k + j * ns];
-                        for (o, &mik) in col.iter_mut().zip(&mm[k * ns..(k + 1) * ns]) {
-                            *o += mik * fkj;
-                        }
+                    for j in 0..NX {
+                        f[(i, j)] = sj[(i, j)];
+                    }
+                    for j in 0..NU {
+                        f[(i, ns + j)] = sj[(i, NX + j)];
                     }
                 }
-            }
-            for i in 0..ns {
-                ws.mc[i] = (0..ns).map(|k| ws.m[(i, k)] * cbar[k]).sum();
-            }
-            // ft = F^T (row k of F contiguous).
-            for k in 0..ns {
-                for i in 0..nz {
-                    ws.ft[k * nz + i] = f[(k, i)];
+                let bx = SVector::<f64, NX>::from_fn(|i, _| self.b[l.dyn_row(t) + i]);
+                for i in 0..NX {
+                    cbar[i] = bx[i];
                 }
-            }
-            let nwin = w.nrows();
-            for j in 0..nz {
+                for r in 0..m {
+                    let row = NX + r;
+                    let jxn = |i: usize| sj[(row, NX + NU + m + i)];
+                    for j in 0..NX {
+                        let mut acc = sj[(row, j)];
+                        for i in 0..NX {
+                            acc += jxn(i) * sj[(i, j)];
+                        }
+                        f[(row, j)] = acc;
+                    }
+                    for j in 0..m {
+                        f[(row, NX + j)] = sj[(row, NX + NU + j)];
+                    }
+                    for j in 0..NU {
+                        let mut acc = sj[(row, NX + j)];
+                        for i in 0..NX {
+                            acc += jxn(i) * sj[(i, NX + j)];
+                        }
+                        f[(row, ns + j)] = acc;
+                    }
+                    let mut acc = self.b[l.cov_row(t) + r];
+                    for i in 0..NX {
+                        acc += jxn(i) * bx[i];
+                    }
+                    cbar[row] = acc;
+                }
+                // Window = T z + e with T = [I; F], e = [0; cbar]; with the
+                // window's blocks W11 (z, z), W12 (z, s), W21, W22 and M = W22 + V:
+                // Q = W11 + W12 F + F^T W21 + F^T M F, lin = W12 cbar + F^T M cbar.
+                let w = &windows[t - 1];
+                let (q, lin) = (&mut ws.q, &mut ws.lin);
+                for j in 0..ns {
+                    for i in 0..ns {
+                        ws.m[(i, j)] = w[(nz + i, nz + j)] + v[(i, j)];
+                    }
+                }
+                // mf = M F, mc = M cbar. (Column by column, each column a sum
+                // over k in ascending order, as a dot product per entry would
+                // be, but with the entries of a column updated together.)
                 {
-                    // Q[:, j] = W11[:, j] + sum_k (W12[:, k] F[k, j] + F[k, :]^T (W21[k, j] + MF[k, j])).
-                    let (wv, mf) = (w.as_slice(), ws.mf.as_slice());
-                    let qcol = &mut q.as_mut_slice()[j * nz..(j + 1) * nz];
-                    qcol.copy_from_slice(&wv[j * nwin..j * nwin + nz]);
-                    for k in 0..ns {
-                        let a = f[(k, j)];
-                        let b = wv[nz + k + j * nwin] + mf[k + j * ns];
-                        let wcol = &wv[(nz + k) * nwin..(nz + k) * nwin + nz];
-                        let frow = &ws.ft[k * nz..(k + 1) * nz];
-                        for ((o, &wik), &fki) in qcol.iter_mut().zip(wcol).zip(frow) {
-                            *o += wik * a + fki * b;
+                    let (mm, ff, mf) = (ws.m.as_slice(), f.as_slice(), ws.mf.as_mut_slice());
+                    for j in 0..nz {
+                        let col = &mut mf[j * ns..(j + 1) * ns];
+                        col.fill(0.0);
+                        for k in 0..ns {
+                            let fkj = ff[k + j * ns];
+                            for (o, &mik) in col.iter_mut().zip(&mm[k * ns..(k + 1) * ns]) {
+                                *o += mik * fkj;
+                            }
                         }
                     }
                 }
-                let mut acc = 0.0;
+                for i in 0..ns {
+                    ws.mc[i] = (0..ns).map(|k| ws.m[(i, k)] * cbar[k]).sum();
+                }
+                // ft = F^T (row k of F contiguous).
                 for k in 0..ns {
-                    acc += w[(j, nz + k)] * cbar[k] + f[(k, j)] * ws.mc[k];
-                }
-                lin[j] = acc;
-            }
-            // The reduced Hessian in the controls must be safely positive definite.
-            let quu = SMatrix::<f64, NU, NU>::from_fn(|i, j| {
-                0.5 * (q[(ns + i, ns + j)] + q[(ns + j, ns + i)]) + if i == j { mu } else { 0.0 }
-            });
-            // Smallest eigenvalue above the margin: Quu - margin I has a
-            // Cholesky factor.
-            if !quu.iter().all(|v| v.is_finite()) {
-                return false;
-            }
-            let margin = 1e-8 * quu.amax().max(1e-8);
-            if (quu - SMatrix::<f64, NU, NU>::identity() * margin)
-                .cholesky()
-                .is_none()
-            {
-                return false;
-            }
-            let Some(chol) = quu.cholesky() else {
-                return false;
-            };
-            // K = Quu^-1 Qus, column by column.
-            let kg = &mut gains[t - 1];
-            for j in 0..ns {
-                let col = chol.solve(&SVector::<f64, NU>::from_fn(|i, _| q[(ns + i, j)]));
-                for i in 0..NU {
-                    kg[(i, j)] = col[i];
-                }
-            }
-            // V_{t-1} = Qss - Qus^T K (symmetrised) and the stage's block.
-            let blk = &mut blocks[t - 1];
-            for j in 0..ns {
-                for i in 0..=j {
-                    let mut top = 0.0;
-                    let mut top_t = 0.0;
-                    for r in 0..NU {
-                        top += q[(ns + r, i)] * kg[(r, j)];
-                        top_t += q[(ns + r, j)] * kg[(r, i)];
+                    for i in 0..nz {
+                        ws.ft[k * nz + i] = f[(k, i)];
                     }
-                    let tsym = 0.5 * (top + top_t);
-                    let vs = 0.5 * (q[(i, j)] + q[(j, i)]) - tsym;
-                    v[(i, j)] = vs;
-                    v[(j, i)] = vs;
-                    blk[(i, j)] = tsym;
-                    blk[(j, i)] = tsym;
                 }
-                for r in 0..NU {
-                    blk[(j, ns + r)] = q[(ns + r, j)];
-                    blk[(ns + r, j)] = q[(ns + r, j)];
+                let nwin = w.nrows();
+                for j in 0..nz {
+                    {
+                        // Q[:, j] = W11[:, j] + sum_k (W12[:, k] F[k, j] + F[k, :]^T (W21[k, j] + MF[k, j])).
+                        let (wv, mf) = (w.as_slice(), ws.mf.as_slice());
+                        let qcol = &mut q.as_mut_slice()[j * nz..(j + 1) * nz];
+                        qcol.copy_from_slice(&wv[j * nwin..j * nwin + nz]);
+                        for k in 0..ns {
+                            let a = f[(k, j)];
+                            let b = wv[nz + k + j * nwin] + mf[k + j * ns];
+                            let wcol = &wv[(nz + k) * nwin..(nz + k) * nwin + nz];
+                            let frow = &ws.ft[k * nz..(k + 1) * nz];
+                            for ((o, &wik), &fki) in qcol.iter_mut().zip(wcol).zip(frow) {
+                                *o += wik * a + fki * b;
+                            }
+                        }
+                    }
+                    let mut acc = 0.0;
+                    for k in 0..ns {
+                        acc += w[(j, nz + k)] * cbar[k] + f[(k, j)] * ws.mc[k];
+                    }
+                    lin[j] = acc;
+                }
+                // The reduced Hessian in the controls must be safely positive definite.
+                let quu = SMatrix::<f64, NU, NU>::from_fn(|i, j| {
+                    0.5 * (q[(ns + i, ns + j)] + q[(ns + j, ns + i)])
+                        + if i == j { mu } else { 0.0 }
+                });
+                // Smallest eigenvalue above the margin: Quu - margin I has a
+                // Cholesky factor.
+                if !quu.iter().all(|v| v.is_finite()) {
+                    break 'sweep false;
+                }
+                let margin = 1e-8 * quu.amax().max(1e-8);
+                if (quu - SMatrix::<f64, NU, NU>::identity() * margin)
+                    .cholesky()
+                    .is_none()
+                {
+                    break 'sweep false;
+                }
+                let Some(chol) = quu.cholesky() else {
+                    break 'sweep false;
+                };
+                // K = Quu^-1 Qus, column by column.
+                let kg = &mut gains[t - 1];
+                for j in 0..ns {
+                    let col = chol.solve(&SVector::<f64, NU>::from_fn(|i, _| q[(ns + i, j)]));
+                    for i in 0..NU {
+                        kg[(i, j)] = col[i];
+                    }
+                }
+                // V_{t-1} = Qss - Qus^T K (symmetrised) and the stage's block.
+                let blk = &mut blocks[t - 1];
+                for j in 0..ns {
+                    for i in 0..=j {
+                        let mut top = 0.0;
+                        let mut top_t = 0.0;
+                        for r in 0..NU {
+                            top += q[(ns + r, i)] * kg[(r, j)];
+                            top_t += q[(ns + r, j)] * kg[(r, i)];
+                        }
+                        let tsym = 0.5 * (top + top_t);
+                        let vs = 0.5 * (q[(i, j)] + q[(j, i)]) - tsym;
+                        v[(i, j)] = vs;
+                        v[(j, i)] = vs;
+                        blk[(i, j)] = tsym;
+                        blk[(j, i)] = tsym;
+                    }
+                    for r in 0..NU {
+                        blk[(j, ns + r)] = q[(ns + r, j)];
+                        blk[(ns + r, j)] = q[(ns + r, j)];
+                    }
+                }
+                for j in 0..NU {
+                    for i in 0..NU {
+                        blk[(ns + i, ns + j)] = quu[(i, j)];
+                    }
+                }
+                // Linear correction on this stage's variables.
+                if t == 1 {
+                    for i in 0..NU {
+                        qcorr[l.col_u(1) + i] += lin[ns + i];
+                    }
+                } else {
+                    for a in 0..nz {
+                        qcorr[l.col_x(t - 1) + a] += lin[a];
+                    }
+                }
+                if !v.iter().all(|x| x.is_finite()) {
+                    break 'sweep false;
                 }
             }
-            for j in 0..NU {
-                for i in 0..NU {
-                    blk[(ns + i, ns + j)] = quu[(i, j)];
-                }
-            }
-            // Linear correction on this stage's variables.
-            if t == 1 {
-                for i in 0..NU {
-                    qcorr[l.col_u(1) + i] += lin[ns + i];
-                }
-            } else {
-                for a in 0..nz {
-                    qcorr[l.col_x(t - 1) + a] += lin[a];
-                }
-            }
-            if !v.iter().all(|x| x.is_finite()) {
-                return false;
-            }
-        }
-        true
+            true
+        };
+        *sweep_out = Sweep {
+            blocks,
+            v,
+            f,
+            cbar,
+            work: ws,
+        };
+        ok
     }
 
     /// Emits the constraint matrix in its fixed order.
@@ -2453,6 +2474,13 @@ pub(crate) struct Sweep {
     /// blocks are never written) and offset `cbar`.
     f: DMatrix<f64>,
     cbar: Vec<f64>,
+    /// The per-stage work buffers.
+    work: SweepWork,
+}
+
+/// [`Sweep`]'s per-stage work buffers.
+#[derive(Default)]
+struct SweepWork {
     /// `M = W22 + V` (`ns x ns`).
     m: DMatrix<f64>,
     /// `M F` (`ns x nz`).
@@ -2479,12 +2507,14 @@ impl Sweep {
             v: DMatrix::zeros(ns, ns),
             f: DMatrix::zeros(ns, nz),
             cbar: vec![0.0; ns],
-            m: DMatrix::zeros(ns, ns),
-            mf: DMatrix::zeros(ns, nz),
-            mc: vec![0.0; ns],
-            ft: vec![0.0; ns * nz],
-            q: DMatrix::zeros(nz, nz),
-            lin: vec![0.0; nz],
+            work: SweepWork {
+                m: DMatrix::zeros(ns, ns),
+                mf: DMatrix::zeros(ns, nz),
+                mc: vec![0.0; ns],
+                ft: vec![0.0; ns * nz],
+                q: DMatrix::zeros(nz, nz),
+                lin: vec![0.0; nz],
+            },
         };
     }
 }
