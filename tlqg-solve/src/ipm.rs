@@ -1305,8 +1305,16 @@ impl Setup {
     }
 }
 
+/// The largest magnitude in `v`; NaN if any entry is NaN (so that a
+/// non-finite residual never passes for a small one).
 fn inf_norm(v: &[f64]) -> f64 {
-    v.iter().fold(0.0f64, |a, x| a.max(x.abs()))
+    v.iter().fold(0.0f64, |a, &x| {
+        if x.is_nan() || x.abs() > a {
+            x.abs()
+        } else {
+            a
+        }
+    })
 }
 
 /// `out = op v`, block by block, each block with its own scaling
@@ -1891,6 +1899,23 @@ mod tests {
             for (new, &old) in order.iter().enumerate() {
                 assert_eq!(a.z[old], b.z[new], "seed {seed} row {old}");
             }
+        }
+    }
+
+    /// A NaN anywhere makes the norm NaN, wherever it sits (a max that
+    /// skipped it let the active-set step's refinement pass a non-finite
+    /// Newton step as solved).
+    #[test]
+    fn inf_norm_propagates_nan() {
+        assert_eq!(inf_norm(&[]), 0.0);
+        assert_eq!(inf_norm(&[1.0, -3.0, 2.0]), 3.0);
+        assert_eq!(inf_norm(&[f64::NEG_INFINITY, 1.0]), f64::INFINITY);
+        for v in [
+            [f64::NAN, 1.0, 5.0],
+            [1.0, f64::NAN, 5.0],
+            [1.0, 5.0, f64::NAN],
+        ] {
+            assert!(inf_norm(&v).is_nan(), "{v:?}");
         }
     }
 

@@ -37,6 +37,10 @@ use crate::qp::{ConicQp, QpSolution, QpStatus};
 const MAX_NEWTON: usize = 8;
 /// Changes to the active set in one update above which the step gives up.
 const MAX_CHANGES: usize = 8;
+/// Pending changes after a Newton step above which the step gives up
+/// before the spheres are met (on paper-car, the misses count 35 and 95
+/// after their first Newton step, the hits at most 7).
+const EARLY_CHANGES: usize = 2 * MAX_CHANGES;
 /// The active set is updated only once every active cone's sphere residual
 /// `(|s_1|^2 - s_0^2) / 2` is within this fraction of `s_0^2`.
 const SPHERE_NEAR: f64 = 1e-2;
@@ -182,20 +186,29 @@ impl Setup {
                     a.fc[bi].abs() <= SPHERE_NEAR * s0 * s0
                 }
             });
-            let mut changed = 0;
-            for (bi, b) in self.blocks.iter().enumerate().filter(|_| near) {
+            // (`pending` counts the changes also before the spheres are
+            // met: after a Newton step, a count far above `MAX_CHANGES`
+            // already says the set is a different one.)
+            let (mut changed, mut pending) = (0, 0);
+            for (bi, b) in self.blocks.iter().enumerate() {
                 let sv = &a.s_raw[b.start..b.start + b.dim];
-                if a.active[bi] && a.lam[bi] < -tol_d {
+                let leave = a.active[bi] && a.lam[bi] < -tol_d;
+                let join = !a.active[bi] && cone_margin(sv) < -tol_p;
+                pending += usize::from(leave || join);
+                if !near {
+                    continue;
+                }
+                if leave {
                     a.active[bi] = false;
                     a.lam[bi] = 0.0;
                     changed += 1;
-                } else if !a.active[bi] && cone_margin(sv) < -tol_p {
+                } else if join {
                     a.active[bi] = true;
                     a.lam[bi] = 0.0;
                     changed += 1;
                 }
             }
-            if changed > MAX_CHANGES {
+            if changed > MAX_CHANGES || (newton > 0 && pending > EARLY_CHANGES) {
                 // A different active set: the interior point finds it faster.
                 break;
             }
