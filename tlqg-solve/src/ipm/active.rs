@@ -508,44 +508,60 @@ pub(super) struct ActiveWork {
     viol: f64,
     pobj: f64,
     /// A copy of what [`Setup::active_point`] writes (see [`ActiveWork::save`]).
-    saved: Box<Option<ActiveWork>>,
+    saved: Saved,
+}
+
+/// What [`Setup::active_point`] writes, as [`ActiveWork::save`] keeps it.
+#[derive(Default)]
+struct Saved {
+    s_raw: Vec<f64>,
+    s: Vec<f64>,
+    z: Vec<f64>,
+    f1: Vec<f64>,
+    f2: Vec<f64>,
+    fc: Vec<f64>,
+    viol: f64,
+    pobj: f64,
 }
 
 impl ActiveWork {
     /// Saves the residuals and slacks [`Setup::active_point`] computed, so
     /// that [`ActiveWork::restore`] brings them back without recomputing.
     fn save(&mut self) {
-        let mut b = self.saved.take().unwrap_or_default();
-        for (dst, src) in [
-            (&mut b.s_raw, &self.s_raw),
-            (&mut b.s, &self.s),
-            (&mut b.z, &self.z),
-            (&mut b.f1, &self.f1),
-            (&mut b.f2, &self.f2),
-            (&mut b.fc, &self.fc),
-        ] {
-            dst.clone_from(src);
-        }
-        b.viol = self.viol;
-        b.pobj = self.pobj;
-        *self.saved = Some(b);
+        self.transfer(true);
     }
 
     /// Restores what [`ActiveWork::save`] saved.
     fn restore(&mut self) {
-        let b = self.saved.as_ref().as_ref().expect("restore without save");
-        for (dst, src) in [
-            (&mut self.s_raw, &b.s_raw),
-            (&mut self.s, &b.s),
-            (&mut self.z, &b.z),
-            (&mut self.f1, &b.f1),
-            (&mut self.f2, &b.f2),
-            (&mut self.fc, &b.fc),
+        self.transfer(false);
+    }
+
+    /// Copies [`Setup::active_point`]'s outputs into `saved` (`to_saved`)
+    /// or back.
+    fn transfer(&mut self, to_saved: bool) {
+        let k = &mut self.saved;
+        debug_assert!(to_saved || k.f1.len() == self.f1.len(), "restore without save");
+        for (live, kept) in [
+            (&mut self.s_raw, &mut k.s_raw),
+            (&mut self.s, &mut k.s),
+            (&mut self.z, &mut k.z),
+            (&mut self.f1, &mut k.f1),
+            (&mut self.f2, &mut k.f2),
+            (&mut self.fc, &mut k.fc),
         ] {
-            dst.copy_from_slice(src);
+            if to_saved {
+                kept.clone_from(live);
+            } else {
+                live.clone_from(kept);
+            }
         }
-        self.viol = b.viol;
-        self.pobj = b.pobj;
+        for (live, kept) in [(&mut self.viol, &mut k.viol), (&mut self.pobj, &mut k.pobj)] {
+            if to_saved {
+                *kept = *live;
+            } else {
+                *live = *kept;
+            }
+        }
     }
 
     pub(super) fn new(n: usize, ne: usize, ni: usize, blocks: usize) -> Self {
@@ -571,7 +587,7 @@ impl ActiveWork {
             u: vec![0.0; ni],
             viol: 0.0,
             pobj: 0.0,
-            saved: Box::new(None),
+            saved: Saved::default(),
         }
     }
 }
