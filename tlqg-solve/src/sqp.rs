@@ -2466,7 +2466,9 @@ where
 #[derive(Default)]
 pub(crate) struct Sweep {
     /// Per stage, the positive semidefinite block over
-    /// `(x_{t-1}, P_{t-1}, u_{t-1})` of the last successful sweep.
+    /// `(x_{t-1}, P_{t-1}, u_{t-1})` of the last sweep (all of them only
+    /// when it succeeded; a failed sweep leaves the stages it did not
+    /// reach as they were).
     pub(crate) blocks: Vec<DMatrix<f64>>,
     /// The cost-to-go Hessian `V` (`ns x ns`).
     v: DMatrix<f64>,
