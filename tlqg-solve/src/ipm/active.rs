@@ -540,7 +540,10 @@ impl ActiveWork {
     /// or back.
     fn transfer(&mut self, to_saved: bool) {
         let k = &mut self.saved;
-        debug_assert!(to_saved || k.f1.len() == self.f1.len(), "restore without save");
+        debug_assert!(
+            to_saved || k.f1.len() == self.f1.len(),
+            "restore without save"
+        );
         for (live, kept) in [
             (&mut self.s_raw, &mut k.s_raw),
             (&mut self.s, &mut k.s),
