@@ -384,6 +384,8 @@ pub(crate) struct Sqp<'a, M, S, C, G, const NX: usize, const NU: usize> {
     /// augmented copies in [`Sqp::subproblem`], reused across iterations.
     pub(crate) windows: Vec<DMatrix<f64>>,
     pub(crate) aug_windows: Vec<DMatrix<f64>>,
+    /// Where the stage vectors' entries sit in a window.
+    win_maps: WindowMaps,
     /// Whether the line search's trial controls follow the gains (the
     /// default) or move open loop.
     pub(crate) feedback_trials: bool,
@@ -605,6 +607,11 @@ where
             sweep: Sweep::default(),
             windows: Vec::new(),
             aug_windows: Vec::new(),
+            win_maps: WindowMaps {
+                w: (0..lay.nw()).map(|a| lay.wmap(a)).collect(),
+                v: (0..lay.nv()).map(|a| lay.vmap(a)).collect(),
+                d: (0..NX + NU).collect(),
+            },
             feedback_trials: true,
             gaps: 0.0,
             skip_aug: Vec::new(),
@@ -826,10 +833,7 @@ where
         // (The buffers of the previous iteration's windows, when returned.)
         let mut windows = std::mem::take(&mut self.windows);
         windows.resize_with(l.k, || DMatrix::zeros(nwin, nwin));
-        // Window positions of the stage vectors' entries.
-        let wm: Vec<usize> = (0..l.nw()).map(|a| l.wmap(a)).collect();
-        let vm: Vec<usize> = (0..l.nv()).map(|a| l.vmap(a)).collect();
-        let dm: Vec<usize> = (0..NX + NU).collect();
+        let (wm, vm, dm) = (&self.win_maps.w, &self.win_maps.v, &self.win_maps.d);
         let mut wd = [0.0; NX];
         let mut wc = vec![0.0; l.m];
         let mut wts = vec![0.0; 1 + l.nk + l.ng];
@@ -870,8 +874,8 @@ where
                     return Err(non_finite("Hessian of the dynamics or covariance step", t));
                 }
                 // (x_{t-1}, u_{t-1}) lead the stage vector `w`.
-                scatter_add(c.dhess.as_slice(), &dm, c.shess.as_mut_slice(), l.nw());
-                scatter_add(c.shess.as_slice(), &wm, hw.as_mut_slice(), nwin);
+                scatter_add(c.dhess.as_slice(), dm, c.shess.as_mut_slice(), l.nw());
+                scatter_add(c.shess.as_slice(), wm, hw.as_mut_slice(), nwin);
             }
             wts.fill(0.0);
             wts[0] = 1.0;
@@ -895,7 +899,7 @@ where
             if c.ohess.iter().any(|v| !v.is_finite()) {
                 return Err(non_finite("Hessian of the cost or constraints", t));
             }
-            scatter_add(c.ohess.as_slice(), &vm, hw.as_mut_slice(), nwin);
+            scatter_add(c.ohess.as_slice(), vm, hw.as_mut_slice(), nwin);
             windows[t - 1] = hw;
         }
         Ok(windows)
@@ -2459,6 +2463,16 @@ where
         }
     }
     out
+}
+
+/// Window positions (see [`Layout::wmap`] and [`Layout::vmap`]) of the
+/// entries of the stage vector `w` (`w`), of the cost and constraint
+/// vector `v` (`v`), and of the dynamics' `(x_{t-1}, u_{t-1})`, which lead
+/// `w` (`d`, positions in `w`).
+struct WindowMaps {
+    w: Vec<usize>,
+    v: Vec<usize>,
+    d: Vec<usize>,
 }
 
 /// The convexification sweep's result and buffers (see [`Sqp::convexify`]),

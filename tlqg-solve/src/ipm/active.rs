@@ -133,14 +133,9 @@ impl Setup {
         // multiplier bounds the accepted ones.
         let zprev = inf_norm(&self.w.z).max(inf_norm(&self.w.y));
         let mut newton = 0u32;
-        // Whether `a`'s residuals are those of its current point (as they
-        // are on entry and after a rejected projection).
-        let mut current = true;
+        // (At the top of each pass `a` holds its point's residuals: from
+        // above, then from the end of each Newton step.)
         loop {
-            if !current {
-                self.active_point(&mut a, q, h, be, false);
-            }
-            current = false;
             let dres = inf_norm(&a.f1);
             let pres = inf_norm(&a.f2).max(inf_norm(&a.fc));
             if !(dres.is_finite() && pres.is_finite()) {
@@ -269,6 +264,7 @@ impl Setup {
             for bi in 0..nbk {
                 a.lam[bi] += a.dw[bi];
             }
+            self.active_point(&mut a, q, h, be, false);
         }
         let sol = out.map(|iterations| {
             self.w.x.copy_from_slice(&a.x);
