@@ -1090,9 +1090,10 @@ where
         let aug = self.apply_augmentation(augs, &mut windows);
         let mut qcorr = vec![0.0; self.lay.n];
         let mut sweep = std::mem::take(&mut self.sweep);
+        self.prepare_sweep(&windows, &mut sweep);
         loop {
             let mut gains = std::mem::take(&mut self.gains);
-            let ok = self.convexify(&windows, self.mu, &mut qcorr, &mut gains, &mut sweep);
+            let ok = self.convexify(self.mu, &mut qcorr, &mut gains, &mut sweep);
             self.gains = gains;
             if ok {
                 break;
@@ -1176,142 +1177,205 @@ where
         }
     }
 
+    /// The part of the convexification sweep (see [`Sqp::convexify`]) that
+    /// does not depend on the shift `mu`, once per subproblem: per stage
+    /// the linearised augmented dynamics `s_t = F z + cbar` (`z =
+    /// (x_{t-1}, P_{t-1}, u_{t-1})`), the window's blocks symmetrised, `Q0
+    /// = W11 + W12 F + F^T W21` and `lin0 = W12 cbar`.
+    pub(crate) fn prepare_sweep(&self, windows: &[DMatrix<f64>], sweep: &mut Sweep) {
+        let l = &self.lay;
+        // (A constant once monomorphised, so the small loops below are
+        // unrolled and vectorised for their fixed lengths.)
+        let m = sym_len(NX);
+        debug_assert_eq!(m, l.m);
+        let ns = NX + m;
+        let nz = ns + NU;
+        sweep.fit(l.k, ns, nz);
+        let Sweep { prep, work: ws, .. } = sweep;
+        for t in 1..=l.k {
+            let sj = &self.stages[t - 1].sjac;
+            // F (column-major, `ns x nz`; its zero block, the first NX rows
+            // of the P columns, is never written) and cbar.
+            let f = &mut prep.f[(t - 1) * ns * nz..t * ns * nz];
+            for i in 0..NX {
+                for j in 0..NX {
+                    f[i + j * ns] = sj[(i, j)];
+                }
+                for j in 0..NU {
+                    f[i + (ns + j) * ns] = sj[(i, NX + j)];
+                }
+            }
+            let cbar = &mut prep.cbar[(t - 1) * ns..t * ns];
+            for i in 0..NX {
+                cbar[i] = self.b[l.dyn_row(t) + i];
+            }
+            for r in 0..m {
+                let row = NX + r;
+                let jxn = |i: usize| sj[(row, NX + NU + m + i)];
+                for j in 0..NX {
+                    let mut acc = sj[(row, j)];
+                    for i in 0..NX {
+                        acc += jxn(i) * sj[(i, j)];
+                    }
+                    f[row + j * ns] = acc;
+                }
+                for j in 0..m {
+                    f[row + (NX + j) * ns] = sj[(row, NX + NU + j)];
+                }
+                for j in 0..NU {
+                    let mut acc = sj[(row, NX + j)];
+                    for i in 0..NX {
+                        acc += jxn(i) * sj[(i, NX + j)];
+                    }
+                    f[row + (ns + j) * ns] = acc;
+                }
+                let mut acc = self.b[l.cov_row(t) + r];
+                for i in 0..NX {
+                    acc += jxn(i) * cbar[i];
+                }
+                cbar[row] = acc;
+            }
+            // The window's blocks over z (W11), z and s (W12) and s (W22),
+            // symmetrised.
+            let w = &windows[t - 1];
+            let w22 = &mut prep.w22[(t - 1) * ns * ns..t * ns * ns];
+            for j in 0..ns {
+                for i in 0..ns {
+                    w22[i + j * ns] = 0.5 * (w[(nz + i, nz + j)] + w[(nz + j, nz + i)]);
+                }
+            }
+            let w12 = &mut ws.w12;
+            for k in 0..ns {
+                for i in 0..nz {
+                    w12[i + k * nz] = 0.5 * (w[(i, nz + k)] + w[(nz + k, i)]);
+                }
+            }
+            // S = W12 F (`nz x nz`), then Q0 = W11 + S + S^T.
+            let s = &mut ws.s;
+            for j in 0..nz {
+                let col = &mut s[j * nz..(j + 1) * nz];
+                col.fill(0.0);
+                for k in f_rows(j, NX, ns) {
+                    let fkj = f[k + j * ns];
+                    for (o, &wik) in col.iter_mut().zip(&w12[k * nz..(k + 1) * nz]) {
+                        *o += wik * fkj;
+                    }
+                }
+            }
+            let q0 = &mut prep.q0[(t - 1) * nz * nz..t * nz * nz];
+            for j in 0..nz {
+                for i in 0..=j {
+                    let v = 0.5 * (w[(i, j)] + w[(j, i)]) + s[i + j * nz] + s[j + i * nz];
+                    q0[i + j * nz] = v;
+                    q0[j + i * nz] = v;
+                }
+            }
+            let lin0 = &mut prep.lin0[(t - 1) * nz..t * nz];
+            lin0.fill(0.0);
+            for (k, &ck) in cbar.iter().enumerate() {
+                for (o, &wik) in lin0.iter_mut().zip(&w12[k * nz..(k + 1) * nz]) {
+                    *o += wik * ck;
+                }
+            }
+        }
+    }
+
     /// Structure-preserving convexification (a backward Riccati sweep in the
-    /// augmented state `s = (x, P)`): returns, per stage, a positive
-    /// semidefinite Hessian block over `(x_{t-1}, P_{t-1}, u_{t-1})` and a
-    /// linear correction, such that on the linearised dynamics the QP
-    /// objective equals the exact one plus `mu/2 |du|^2`. Fails when, with
-    /// this `mu`, a stage's reduced Hessian in the controls is not safely
+    /// augmented state `s = (x, P)`), on the stages [`Sqp::prepare_sweep`]
+    /// left in `sweep`: returns, per stage, a positive semidefinite
+    /// Hessian block over `(x_{t-1}, P_{t-1}, u_{t-1})` and a linear
+    /// correction, such that on the linearised dynamics the QP objective
+    /// equals the exact one plus `mu/2 |du|^2`. Fails when, with this
+    /// `mu`, a stage's reduced Hessian in the controls is not safely
     /// positive definite (the caller raises `mu`).
     pub(crate) fn convexify(
         &self,
-        windows: &[DMatrix<f64>],
         mu: f64,
         qcorr: &mut [f64],
         gains: &mut [DMatrix<f64>],
         sweep_out: &mut Sweep,
     ) -> bool {
         let l = &self.lay;
-        let m = l.m;
+        // (A constant once monomorphised, as in `prepare_sweep`.)
+        let m = sym_len(NX);
+        debug_assert_eq!(m, l.m);
         let ns = NX + m;
         let nz = ns + NU;
-        sweep_out.fit(l.k, ns, nz);
+        debug_assert_eq!(sweep_out.prep.cbar.len(), l.k * ns, "prepare_sweep first");
         // The buffers as locals for the sweep (as owned values the
         // compiler keeps their shapes in registers), put back after it.
         let Sweep {
             mut blocks,
             mut v,
-            mut f,
-            mut cbar,
+            prep,
             work: mut ws,
         } = std::mem::take(sweep_out);
         v.fill(0.0);
         qcorr.fill(0.0);
         let ok = 'sweep: {
             for t in (1..=l.k).rev() {
-                let sj = &self.stages[t - 1].sjac;
-                // Linearised augmented dynamics s_t = F z + cbar, z = (x_{t-1}, P_{t-1}, u_{t-1}).
-                // (The zero blocks of F are never written.)
-                for i in 0..NX {
-                    for j in 0..NX {
-                        f[(i, j)] = sj[(i, j)];
-                    }
-                    for j in 0..NU {
-                        f[(i, ns + j)] = sj[(i, NX + j)];
-                    }
+                let f = &prep.f[(t - 1) * ns * nz..t * ns * nz];
+                let cbar = &prep.cbar[(t - 1) * ns..t * ns];
+                let w22 = &prep.w22[(t - 1) * ns * ns..t * ns * ns];
+                // Q = Q0 + F^T M F and lin = lin0 + F^T M cbar with M = W22 + V.
+                let (mm, mf, mc, q, lin) = (
+                    &mut ws.m[..],
+                    &mut ws.mf[..],
+                    &mut ws.mc[..],
+                    &mut ws.q[..],
+                    &mut ws.lin[..],
+                );
+                for ((o, &a), &b) in mm.iter_mut().zip(w22).zip(&v[..]) {
+                    *o = a + b;
                 }
-                let bx = SVector::<f64, NX>::from_fn(|i, _| self.b[l.dyn_row(t) + i]);
-                for i in 0..NX {
-                    cbar[i] = bx[i];
-                }
-                for r in 0..m {
-                    let row = NX + r;
-                    let jxn = |i: usize| sj[(row, NX + NU + m + i)];
-                    for j in 0..NX {
-                        let mut acc = sj[(row, j)];
-                        for i in 0..NX {
-                            acc += jxn(i) * sj[(i, j)];
-                        }
-                        f[(row, j)] = acc;
-                    }
-                    for j in 0..m {
-                        f[(row, NX + j)] = sj[(row, NX + NU + j)];
-                    }
-                    for j in 0..NU {
-                        let mut acc = sj[(row, NX + j)];
-                        for i in 0..NX {
-                            acc += jxn(i) * sj[(i, NX + j)];
-                        }
-                        f[(row, ns + j)] = acc;
-                    }
-                    let mut acc = self.b[l.cov_row(t) + r];
-                    for i in 0..NX {
-                        acc += jxn(i) * bx[i];
-                    }
-                    cbar[row] = acc;
-                }
-                // Window = T z + e with T = [I; F], e = [0; cbar]; with the
-                // window's blocks W11 (z, z), W12 (z, s), W21, W22 and M = W22 + V:
-                // Q = W11 + W12 F + F^T W21 + F^T M F, lin = W12 cbar + F^T M cbar.
-                let w = &windows[t - 1];
-                let (q, lin) = (&mut ws.q, &mut ws.lin);
-                for j in 0..ns {
-                    for i in 0..ns {
-                        ws.m[(i, j)] = w[(nz + i, nz + j)] + v[(i, j)];
-                    }
-                }
-                // mf = M F, mc = M cbar. (Column by column, each column a sum
-                // over k in ascending order, as a dot product per entry would
-                // be, but with the entries of a column updated together.)
-                {
-                    let (mm, ff, mf) = (ws.m.as_slice(), f.as_slice(), ws.mf.as_mut_slice());
-                    for j in 0..nz {
-                        let col = &mut mf[j * ns..(j + 1) * ns];
-                        col.fill(0.0);
-                        for k in 0..ns {
-                            let fkj = ff[k + j * ns];
-                            for (o, &mik) in col.iter_mut().zip(&mm[k * ns..(k + 1) * ns]) {
-                                *o += mik * fkj;
-                            }
-                        }
-                    }
-                }
-                for i in 0..ns {
-                    ws.mc[i] = (0..ns).map(|k| ws.m[(i, k)] * cbar[k]).sum();
-                }
-                // ft = F^T (row k of F contiguous).
-                for k in 0..ns {
-                    for i in 0..nz {
-                        ws.ft[k * nz + i] = f[(k, i)];
-                    }
-                }
-                let nwin = w.nrows();
+                // MF = M F, column by column.
                 for j in 0..nz {
-                    {
-                        // Q[:, j] = W11[:, j] + sum_k (W12[:, k] F[k, j] + F[k, :]^T (W21[k, j] + MF[k, j])).
-                        let (wv, mf) = (w.as_slice(), ws.mf.as_slice());
-                        let qcol = &mut q.as_mut_slice()[j * nz..(j + 1) * nz];
-                        qcol.copy_from_slice(&wv[j * nwin..j * nwin + nz]);
-                        for k in 0..ns {
-                            let a = f[(k, j)];
-                            let b = wv[nz + k + j * nwin] + mf[k + j * ns];
-                            let wcol = &wv[(nz + k) * nwin..(nz + k) * nwin + nz];
-                            let frow = &ws.ft[k * nz..(k + 1) * nz];
-                            for ((o, &wik), &fki) in qcol.iter_mut().zip(wcol).zip(frow) {
-                                *o += wik * a + fki * b;
-                            }
+                    let col = &mut mf[j * ns..(j + 1) * ns];
+                    col.fill(0.0);
+                    for k in f_rows(j, NX, ns) {
+                        let fkj = f[k + j * ns];
+                        for (o, &mik) in col.iter_mut().zip(&mm[k * ns..(k + 1) * ns]) {
+                            *o += mik * fkj;
                         }
                     }
-                    let mut acc = 0.0;
-                    for k in 0..ns {
-                        acc += w[(j, nz + k)] * cbar[k] + f[(k, j)] * ws.mc[k];
-                    }
-                    lin[j] = acc;
                 }
+                mc.fill(0.0);
+                for (k, &ck) in cbar.iter().enumerate() {
+                    for (o, &mik) in mc.iter_mut().zip(&mm[k * ns..(k + 1) * ns]) {
+                        *o += mik * ck;
+                    }
+                }
+                // Q's upper triangle (dot products of F's and MF's
+                // columns), mirrored.
+                let q0 = &prep.q0[(t - 1) * nz * nz..t * nz * nz];
+                for j in 0..nz {
+                    let mfj = &mf[j * ns..(j + 1) * ns];
+                    for i in 0..=j {
+                        let r = f_rows(i, NX, ns);
+                        let acc: f64 = f[r.start + i * ns..(i + 1) * ns]
+                            .iter()
+                            .zip(&mfj[r])
+                            .map(|(a, b)| a * b)
+                            .sum();
+                        let qv = q0[i + j * nz] + acc;
+                        q[i + j * nz] = qv;
+                        q[j + i * nz] = qv;
+                    }
+                }
+                let lin0 = &prep.lin0[(t - 1) * nz..t * nz];
+                for (i, (o, &a)) in lin.iter_mut().zip(lin0).enumerate() {
+                    let r = f_rows(i, NX, ns);
+                    let acc: f64 = f[r.start + i * ns..(i + 1) * ns]
+                        .iter()
+                        .zip(&mc[r])
+                        .map(|(a, b)| a * b)
+                        .sum();
+                    *o = a + acc;
+                }
+                let qa = |i: usize, j: usize| q[i + j * nz];
                 // The reduced Hessian in the controls must be safely positive definite.
                 let quu = SMatrix::<f64, NU, NU>::from_fn(|i, j| {
-                    0.5 * (q[(ns + i, ns + j)] + q[(ns + j, ns + i)])
-                        + if i == j { mu } else { 0.0 }
+                    qa(ns + i, ns + j) + if i == j { mu } else { 0.0 }
                 });
                 // Smallest eigenvalue above the margin: Quu - margin I has a
                 // Cholesky factor.
@@ -1331,7 +1395,7 @@ where
                 // K = Quu^-1 Qus, column by column.
                 let kg = &mut gains[t - 1];
                 for j in 0..ns {
-                    let col = chol.solve(&SVector::<f64, NU>::from_fn(|i, _| q[(ns + i, j)]));
+                    let col = chol.solve(&SVector::<f64, NU>::from_fn(|i, _| qa(ns + i, j)));
                     for i in 0..NU {
                         kg[(i, j)] = col[i];
                     }
@@ -1343,19 +1407,19 @@ where
                         let mut top = 0.0;
                         let mut top_t = 0.0;
                         for r in 0..NU {
-                            top += q[(ns + r, i)] * kg[(r, j)];
-                            top_t += q[(ns + r, j)] * kg[(r, i)];
+                            top += qa(ns + r, i) * kg[(r, j)];
+                            top_t += qa(ns + r, j) * kg[(r, i)];
                         }
                         let tsym = 0.5 * (top + top_t);
-                        let vs = 0.5 * (q[(i, j)] + q[(j, i)]) - tsym;
-                        v[(i, j)] = vs;
-                        v[(j, i)] = vs;
+                        let vs = qa(i, j) - tsym;
+                        v[i + j * ns] = vs;
+                        v[j + i * ns] = vs;
                         blk[(i, j)] = tsym;
                         blk[(j, i)] = tsym;
                     }
                     for r in 0..NU {
-                        blk[(j, ns + r)] = q[(ns + r, j)];
-                        blk[(ns + r, j)] = q[(ns + r, j)];
+                        blk[(j, ns + r)] = qa(ns + r, j);
+                        blk[(ns + r, j)] = qa(ns + r, j);
                     }
                 }
                 for j in 0..NU {
@@ -1382,8 +1446,7 @@ where
         *sweep_out = Sweep {
             blocks,
             v,
-            f,
-            cbar,
+            prep,
             work: ws,
         };
         ok
@@ -2484,29 +2547,44 @@ pub(crate) struct Sweep {
     /// when it succeeded; a failed sweep leaves the stages it did not
     /// reach as they were).
     pub(crate) blocks: Vec<DMatrix<f64>>,
-    /// The cost-to-go Hessian `V` (`ns x ns`).
-    v: DMatrix<f64>,
-    /// The stage's linearised augmented dynamics `F` (`ns x nz`; its zero
-    /// blocks are never written) and offset `cbar`.
-    f: DMatrix<f64>,
-    cbar: Vec<f64>,
+    /// The cost-to-go Hessian `V` (`ns x ns`, column-major).
+    v: Vec<f64>,
+    /// What [`Sqp::prepare_sweep`] computes per stage.
+    prep: SweepStages,
     /// The per-stage work buffers.
     work: SweepWork,
 }
 
-/// [`Sweep`]'s per-stage work buffers.
+/// The stages' `mu`-independent parts of the sweep, stage after stage,
+/// each matrix column-major.
+#[derive(Default)]
+struct SweepStages {
+    /// The linearised augmented dynamics `F` (`ns x nz` per stage; the
+    /// first `NX` rows of its `P` columns are zero) and offsets `cbar`.
+    f: Vec<f64>,
+    cbar: Vec<f64>,
+    /// The window's `s` block `W22`, symmetrised (`ns x ns`).
+    w22: Vec<f64>,
+    /// `Q0 = W11 + W12 F + F^T W21` (`nz x nz`) and `lin0 = W12 cbar`.
+    q0: Vec<f64>,
+    lin0: Vec<f64>,
+}
+
+/// [`Sweep`]'s per-stage work buffers (column-major).
 #[derive(Default)]
 struct SweepWork {
+    /// `W12`, symmetrised (`nz x ns`), and `W12 F` (`nz x nz`), for
+    /// [`Sqp::prepare_sweep`].
+    w12: Vec<f64>,
+    s: Vec<f64>,
     /// `M = W22 + V` (`ns x ns`).
-    m: DMatrix<f64>,
+    m: Vec<f64>,
     /// `M F` (`ns x nz`).
-    mf: DMatrix<f64>,
+    mf: Vec<f64>,
     /// `M cbar`.
     mc: Vec<f64>,
-    /// `F^T`, row-major (`ns x nz`: row `k` of `F` at `k * nz`).
-    ft: Vec<f64>,
     /// The stage's `Q` (`nz x nz`).
-    q: DMatrix<f64>,
+    q: Vec<f64>,
     /// The stage's linear term.
     lin: Vec<f64>,
 }
@@ -2515,22 +2593,34 @@ impl Sweep {
     /// Sizes the buffers for `k` stages, `ns` augmented states and `nz =
     /// ns + NU` stage variables (a no-op when they already are).
     fn fit(&mut self, k: usize, ns: usize, nz: usize) {
-        if self.blocks.len() == k && self.f.shape() == (ns, nz) {
+        if self.blocks.len() == k && self.v.len() == ns * ns && self.prep.lin0.len() == k * nz {
             return;
         }
         *self = Self {
             blocks: vec![DMatrix::zeros(nz, nz); k],
-            v: DMatrix::zeros(ns, ns),
-            f: DMatrix::zeros(ns, nz),
-            cbar: vec![0.0; ns],
+            v: vec![0.0; ns * ns],
+            prep: SweepStages {
+                f: vec![0.0; k * ns * nz],
+                cbar: vec![0.0; k * ns],
+                w22: vec![0.0; k * ns * ns],
+                q0: vec![0.0; k * nz * nz],
+                lin0: vec![0.0; k * nz],
+            },
             work: SweepWork {
-                m: DMatrix::zeros(ns, ns),
-                mf: DMatrix::zeros(ns, nz),
+                w12: vec![0.0; nz * ns],
+                s: vec![0.0; nz * nz],
+                m: vec![0.0; ns * ns],
+                mf: vec![0.0; ns * nz],
                 mc: vec![0.0; ns],
-                ft: vec![0.0; ns * nz],
-                q: DMatrix::zeros(nz, nz),
+                q: vec![0.0; nz * nz],
                 lin: vec![0.0; nz],
             },
         };
     }
+}
+
+/// The rows of column `j` of the sweep's `F` that can be nonzero: all but
+/// the first `nx` for a `P` column (the dynamics do not depend on `P`).
+fn f_rows(j: usize, nx: usize, ns: usize) -> std::ops::Range<usize> {
+    if (nx..ns).contains(&j) { nx..ns } else { 0..ns }
 }

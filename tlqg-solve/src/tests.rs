@@ -263,7 +263,8 @@ fn convexification_is_exact_on_the_linearised_dynamics() {
     let mut gains = vec![DMatrix::zeros(2, 3 + sym_len(3)); l.k];
     let mut mu = 0.0;
     let mut sweep = Sweep::default();
-    while !s.convexify(&windows, mu, &mut qcorr, &mut gains, &mut sweep) {
+    s.prepare_sweep(&windows, &mut sweep);
+    while !s.convexify(mu, &mut qcorr, &mut gains, &mut sweep) {
         mu = (mu * 10.0f64).max(1e-6);
     }
     let blocks = sweep.blocks;
