@@ -7,6 +7,16 @@
 //! matrices given by their upper triangle in CSC form, already in the
 //! elimination order. Pivots of the wrong sign or too small are replaced
 //! (dynamic regularisation), as interior-point KKT systems need.
+//!
+//! A factorisation after a successful one recomputes only the rows of `L`
+//! that can change: those whose column of the matrix changed, and their
+//! ancestors in the elimination tree (row `k` of `L` depends only on
+//! column `k` and on the rows of its pattern, all descendants of `k`).
+//! The other rows would be recomputed from the same numbers by the same
+//! operations, so the factor is the same, bit for bit, as a full
+//! factorisation's. (The interior point's active-set step changes only a
+//! few cone blocks between its Newton iterations: on paper-car at K = 40,
+//! 43 of its factorisations recompute 10 of 841 rows.)
 
 /// The symbolic and numeric factor.
 #[derive(Clone, Debug)]
@@ -33,7 +43,28 @@ pub(crate) struct Ldl {
     rpos: Vec<usize>,
     /// Dense work vector.
     y: Vec<f64>,
+    /// The elimination tree (`parent[k]`, `NONE` at a root).
+    parent: Vec<usize>,
+    /// The values, signs and pivot thresholds of the last successful
+    /// factorisation (`last` is `None` before one or after a failure).
+    last: Option<Last>,
+    /// Per row: whether it must be recomputed, and whether its pivot was
+    /// replaced.
+    stale: Vec<bool>,
+    fixed_row: Vec<bool>,
 }
+
+/// What a factorisation was computed from (see [`Ldl::factor`]).
+#[derive(Clone, Debug)]
+struct Last {
+    vals: Vec<f64>,
+    signs: Vec<i8>,
+    delta: f64,
+    eps: f64,
+}
+
+/// No parent in the elimination tree.
+const NONE: usize = usize::MAX;
 
 impl Ldl {
     /// Symbolic analysis of the upper-triangular CSC pattern (`col_ptr`,
@@ -43,7 +74,6 @@ impl Ldl {
     /// If the pattern is not such (a column that does not end with its
     /// diagonal, a row index out of range).
     pub(crate) fn new(n: usize, col_ptr: &[usize], row_idx: &[usize]) -> Self {
-        const NONE: usize = usize::MAX;
         // Elimination tree and the pattern of each row of L.
         let mut parent = vec![NONE; n];
         let mut mark = vec![NONE; n];
@@ -111,6 +141,10 @@ impl Ldl {
             rcol,
             rpos,
             y: vec![0.0; n],
+            parent,
+            last: None,
+            stale: vec![true; n],
+            fixed_row: vec![false; n],
         }
     }
 
@@ -128,6 +162,25 @@ impl Ldl {
         delta: f64,
         eps: f64,
     ) -> Result<usize, String> {
+        assert_eq!(
+            vals.len(),
+            self.row_idx.len(),
+            "Ldl::factor: values of the wrong length"
+        );
+        assert_eq!(
+            signs.len(),
+            self.n,
+            "Ldl::factor: signs of the wrong length"
+        );
+        self.mark_stale(vals, signs, delta, eps);
+        // Forget the last factorisation until this one succeeds (an error
+        // leaves the rows partly recomputed).
+        let mut last = self.last.take().unwrap_or_else(|| Last {
+            vals: Vec::new(),
+            signs: Vec::new(),
+            delta,
+            eps,
+        });
         let Self {
             n,
             col_ptr,
@@ -142,14 +195,34 @@ impl Ldl {
             rcol,
             rpos,
             y,
+            stale,
+            fixed_row,
+            ..
         } = self;
-        assert_eq!(
-            vals.len(),
-            row_idx.len(),
-            "Ldl::factor: values of the wrong length"
+        // (As slices: their pointers then stay in registers through the
+        // loop instead of being reloaded from the vectors.)
+        let (col_ptr, row_idx, lp, li, rp, rcol, rpos) = (
+            &col_ptr[..],
+            &row_idx[..],
+            &lp[..],
+            &li[..],
+            &rp[..],
+            &rcol[..],
+            &rpos[..],
         );
-        let mut fixed = 0;
+        let (lx, lrow, d, dinv, y, stale, fixed_row) = (
+            &mut lx[..],
+            &mut lrow[..],
+            &mut d[..],
+            &mut dinv[..],
+            &mut y[..],
+            &stale[..],
+            &mut fixed_row[..],
+        );
         for k in 0..*n {
+            if !stale[k] {
+                continue;
+            }
             // Column k: entries above the diagonal, then the diagonal
             // (checked in `new`).
             let (c0, c1) = (col_ptr[k], col_ptr[k + 1] - 1);
@@ -213,14 +286,54 @@ impl Ldl {
             if !dk.is_finite() {
                 return Err(format!("pivot {k} is not finite"));
             }
-            if s * dk < eps {
+            fixed_row[k] = s * dk < eps;
+            if fixed_row[k] {
                 dk = s * delta;
-                fixed += 1;
             }
             d[k] = dk;
             dinv[k] = 1.0 / dk;
         }
-        Ok(fixed)
+        last.vals.clear();
+        last.vals.extend_from_slice(vals);
+        last.signs.clear();
+        last.signs.extend_from_slice(signs);
+        (last.delta, last.eps) = (delta, eps);
+        self.last = Some(last);
+        Ok(self.fixed_row.iter().filter(|&&f| f).count())
+    }
+
+    /// Marks in `stale` the rows a factorisation of `vals` must recompute
+    /// after the last one: all of them if there was none or it had other
+    /// signs or thresholds; otherwise the rows whose column changed (a
+    /// NaN counts as a change) and their ancestors.
+    fn mark_stale(&mut self, vals: &[f64], signs: &[i8], delta: f64, eps: f64) {
+        let Some(last) = self
+            .last
+            .as_ref()
+            .filter(|l| l.signs == signs && l.delta == delta && l.eps == eps)
+        else {
+            self.stale.fill(true);
+            return;
+        };
+        // (Compared bitwise, so that a NaN counts as a change.)
+        for (k, st) in self.stale.iter_mut().enumerate() {
+            let r = self.col_ptr[k]..self.col_ptr[k + 1];
+            *st = vals[r.clone()]
+                .iter()
+                .zip(&last.vals[r])
+                .any(|(a, b)| a.to_bits() != b.to_bits());
+        }
+        // Ancestors, in increasing order (a parent comes after its child,
+        // so every marked row's path is walked from the lowest one up).
+        for k in 0..self.n {
+            if self.stale[k] {
+                let mut i = self.parent[k];
+                while i != NONE && !self.stale[i] {
+                    self.stale[i] = true;
+                    i = self.parent[i];
+                }
+            }
+        }
     }
 
     /// Solves `L D L^T x = b` in place.
@@ -328,6 +441,84 @@ mod tests {
         for i in 0..n {
             assert!((2.0 * x2[i] - x[i]).abs() < 1e-12);
         }
+    }
+
+    /// A banded quasi-definite test matrix (upper triangle, CSC): `n`
+    /// unknowns, the last `nd` with negative pivots, bandwidth 3, values
+    /// from `seed`.
+    fn banded(n: usize, nd: usize, seed: f64) -> (Vec<usize>, Vec<usize>, Vec<f64>, Vec<i8>) {
+        let (mut cp, mut ri, mut vals) = (vec![0], vec![], vec![]);
+        for j in 0..n {
+            for i in j.saturating_sub(3)..=j {
+                ri.push(i);
+                let v = if i == j {
+                    let d = 4.0 + (seed * (j + 1) as f64).sin();
+                    if j >= n - nd { -d } else { d }
+                } else {
+                    0.3 * (seed * (i + 2 * j + 1) as f64).cos()
+                };
+                vals.push(v);
+            }
+            cp.push(ri.len());
+        }
+        let signs = (0..n).map(|j| if j >= n - nd { -1 } else { 1 }).collect();
+        (cp, ri, vals, signs)
+    }
+
+    /// A factorisation after a successful one recomputes only the rows
+    /// that can change, and gives the same factor, bit for bit, as a full
+    /// one; a failed one (a NaN) and other signs or thresholds make the
+    /// next one start over.
+    #[test]
+    fn partial_refactorisation_matches_a_full_one() {
+        let n = 40;
+        let (cp, ri, vals, signs) = banded(n, 10, 0.7);
+        let mut f = Ldl::new(n, &cp, &ri);
+        f.factor(&vals, &signs, 1e-12, 0.0).unwrap();
+        assert!(f.stale.iter().all(|&s| s));
+        let full = |v: &[f64], signs: &[i8], delta: f64| {
+            let mut g = Ldl::new(n, &cp, &ri);
+            g.factor(v, signs, delta, 0.0).unwrap();
+            g
+        };
+        let same = |a: &Ldl, b: &Ldl| {
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            bits(&a.lx) == bits(&b.lx) && bits(&a.lrow) == bits(&b.lrow) && bits(&a.d) == bits(&b.d)
+        };
+        // Change one entry of column 30: rows 30 and its ancestors only.
+        let mut v2 = vals.clone();
+        v2[cp[30]] += 0.25;
+        f.factor(&v2, &signs, 1e-12, 0.0).unwrap();
+        let stale = f.stale.iter().filter(|&&s| s).count();
+        assert!(
+            stale < n && f.stale[30] && !f.stale[29],
+            "{stale} stale rows"
+        );
+        assert!(same(&f, &full(&v2, &signs, 1e-12)));
+        // Nothing changed: nothing recomputed.
+        f.factor(&v2, &signs, 1e-12, 0.0).unwrap();
+        assert!(f.stale.iter().all(|&s| !s));
+        // A NaN fails, and the next factorisation is a full one.
+        let mut v3 = v2.clone();
+        v3[cp[5]] = f64::NAN;
+        assert!(f.factor(&v3, &signs, 1e-12, 0.0).is_err());
+        v3[cp[5]] = 1.5;
+        f.factor(&v3, &signs, 1e-12, 0.0).unwrap();
+        assert!(f.stale.iter().all(|&s| s));
+        assert!(same(&f, &full(&v3, &signs, 1e-12)));
+        // Other thresholds: a full one again.
+        f.factor(&v3, &signs, 1e-10, 0.0).unwrap();
+        assert!(f.stale.iter().all(|&s| s));
+        // The count of replaced pivots covers the rows not recomputed: a
+        // wrong-signed pivot in row 2, then a change in row 35 only.
+        let mut v4 = v3.clone();
+        v4[cp[3] - 1] = -1.0;
+        let fixed = f.factor(&v4, &signs, 2.0, 0.0).unwrap();
+        assert_eq!(fixed, 1);
+        v4[cp[35]] += 0.1;
+        assert_eq!(f.factor(&v4, &signs, 2.0, 0.0).unwrap(), 1);
+        assert!(!f.stale[2]);
+        assert!(same(&f, &full(&v4, &signs, 2.0)));
     }
 
     /// The numeric factor trusts the pattern `new` checked: a column
