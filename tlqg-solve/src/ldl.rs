@@ -172,7 +172,7 @@ impl Ldl {
             self.n,
             "Ldl::factor: signs of the wrong length"
         );
-        self.mark_stale(vals, signs, delta, eps);
+        let partial = self.mark_stale(vals, signs, delta, eps);
         // Forget the last factorisation until this one succeeds (an error
         // leaves the rows partly recomputed).
         let mut last = self.last.take().unwrap_or_else(|| Last {
@@ -293,35 +293,44 @@ impl Ldl {
             d[k] = dk;
             dinv[k] = 1.0 / dk;
         }
-        last.vals.clear();
-        last.vals.extend_from_slice(vals);
-        last.signs.clear();
-        last.signs.extend_from_slice(signs);
-        (last.delta, last.eps) = (delta, eps);
+        if !partial {
+            // (`mark_stale` updated the values it found changed.)
+            last.vals.clear();
+            last.vals.extend_from_slice(vals);
+            last.signs.clear();
+            last.signs.extend_from_slice(signs);
+            (last.delta, last.eps) = (delta, eps);
+        }
         self.last = Some(last);
         Ok(self.fixed_row.iter().filter(|&&f| f).count())
     }
 
     /// Marks in `stale` the rows a factorisation of `vals` must recompute
-    /// after the last one: all of them if there was none or it had other
-    /// signs or thresholds; otherwise the rows whose column changed (a
-    /// NaN counts as a change) and their ancestors.
-    fn mark_stale(&mut self, vals: &[f64], signs: &[i8], delta: f64, eps: f64) {
+    /// after the last one, and returns whether that is not all of them:
+    /// all of them if there was none or it had other signs or thresholds;
+    /// otherwise the rows whose column changed (a NaN counts as a change)
+    /// and their ancestors. The changed values are copied into the last
+    /// factorisation's.
+    fn mark_stale(&mut self, vals: &[f64], signs: &[i8], delta: f64, eps: f64) -> bool {
         let Some(last) = self
             .last
-            .as_ref()
+            .as_mut()
             .filter(|l| l.signs == signs && l.delta == delta && l.eps == eps)
         else {
             self.stale.fill(true);
-            return;
+            return false;
         };
         // (Compared bitwise, so that a NaN counts as a change.)
         for (k, st) in self.stale.iter_mut().enumerate() {
             let r = self.col_ptr[k]..self.col_ptr[k + 1];
-            *st = vals[r.clone()]
-                .iter()
-                .zip(&last.vals[r])
-                .any(|(a, b)| a.to_bits() != b.to_bits());
+            let mut changed = false;
+            for (&a, b) in vals[r.clone()].iter().zip(&mut last.vals[r]) {
+                if a.to_bits() != b.to_bits() {
+                    *b = a;
+                    changed = true;
+                }
+            }
+            *st = changed;
         }
         // Ancestors, in increasing order (a parent comes after its child,
         // so every marked row's path is walked from the lowest one up).
@@ -334,6 +343,7 @@ impl Ldl {
                 }
             }
         }
+        true
     }
 
     /// Solves `L D L^T x = b` in place.
