@@ -53,13 +53,27 @@ impl RowPattern {
     /// If a length does not match the pattern.
     pub(crate) fn mul(&self, val: &[f64], v: &[f64], out: &mut [f64]) {
         assert!(val.len() == self.nnz() && v.len() == self.ncols && out.len() == self.nrows());
-        for (i, o) in out.iter_mut().enumerate() {
+        for (o, w) in out.iter_mut().zip(self.ptr.windows(2)) {
+            let (vals, cols) = (&val[w[0]..w[1]], &self.col[w[0]..w[1]]);
+            // Four entries per step, summed in the same order as one at a
+            // time (the same result, with less loop overhead).
             let mut acc = 0.0;
-            for q in self.ptr[i]..self.ptr[i + 1] {
-                // SAFETY: `q < ptr[nrows] = col.len() = val.len()` (checked
-                // in `new` and above) and `col[q] < ncols = v.len()`.
+            let (vq, vr) = vals.as_chunks::<4>();
+            let (cq, cr) = cols.as_chunks::<4>();
+            for (a, c) in vq.iter().zip(cq) {
+                // SAFETY: every column index is below `ncols = v.len()`
+                // (checked in `new` and above).
                 unsafe {
-                    acc += *val.get_unchecked(q) * *v.get_unchecked(*self.col.get_unchecked(q));
+                    acc += a[0] * *v.get_unchecked(c[0]);
+                    acc += a[1] * *v.get_unchecked(c[1]);
+                    acc += a[2] * *v.get_unchecked(c[2]);
+                    acc += a[3] * *v.get_unchecked(c[3]);
+                }
+            }
+            for (a, &c) in vr.iter().zip(cr) {
+                // SAFETY: as above.
+                unsafe {
+                    acc += a * *v.get_unchecked(c);
                 }
             }
             *o = acc;
@@ -72,12 +86,12 @@ impl RowPattern {
     /// If a length does not match the pattern.
     pub(crate) fn t_mul_add(&self, val: &[f64], v: &[f64], out: &mut [f64]) {
         assert!(val.len() == self.nnz() && v.len() == self.nrows() && out.len() == self.ncols);
-        for (i, &vi) in v.iter().enumerate() {
-            for q in self.ptr[i]..self.ptr[i + 1] {
+        for (&vi, w) in v.iter().zip(self.ptr.windows(2)) {
+            let (vals, cols) = (&val[w[0]..w[1]], &self.col[w[0]..w[1]]);
+            for (&a, &c) in vals.iter().zip(cols) {
                 // SAFETY: as in `mul`, with `out.len() = ncols`.
                 unsafe {
-                    *out.get_unchecked_mut(*self.col.get_unchecked(q)) +=
-                        *val.get_unchecked(q) * vi;
+                    *out.get_unchecked_mut(c) += a * vi;
                 }
             }
         }

@@ -217,7 +217,12 @@ impl Setup {
             for (bi, b) in self.blocks.iter().enumerate() {
                 let d = b.dim;
                 let om = &mut self.w.omx[self.om_ptr[bi]..self.om_ptr[bi] + d * d];
-                om.iter_mut().for_each(|v| *v = 0.0);
+                if d == 1 {
+                    // (Not a `fill`: the compiler calls memset for it.)
+                    om[0] = 0.0;
+                } else {
+                    om.fill(0.0);
+                }
                 a.rho[bi] = 0.0;
                 if !a.active[bi] {
                     continue;
