@@ -369,21 +369,23 @@ impl<M: Dynamics<NX, NU>, S: Observation<NX>, const NX: usize, const NU: usize>
         // Reverse.
         let mut pbar = symmetrize(lambda);
         let mut xbar_next = SVector::<D, NX>::from_element(D::from(0.0));
+        // (`p` is restored in place to the covariance before each update;
+        // the tape is read by reference: both save copies of whole dual
+        // matrices.)
         for i in (0..nz).rev() {
-            let (h, k, ks, s) = tape[i];
-            let mut p_i = p;
-            small::sym_rank1(&mut p_i, 1.0, &ks, &k);
-            let g = small::mul_vec(&pbar, &k);
+            let (h, k, ks, s) = &tape[i];
+            let s = *s;
+            small::sym_rank1(&mut p, 1.0, ks, k);
+            let g = small::mul_vec(&pbar, k);
             let c = k.dot(&g) / (s * s);
-            let hbar = small::mul_vec(&p_i, &g) * (D::from(-2.0) / s) + k * (c * 2.0);
+            let hbar = small::mul_vec(&p, &g) * (D::from(-2.0) / s) + k * (c * 2.0);
             let hv = md.sensor_hessian_vector(i, x_next, &hbar);
             let gvar = md.noise_var_gradient(i, x_next);
             xbar_next += hv + gvar * (c * e2);
             let gs = g / s;
-            small::sym_rank2(&mut pbar, -2.0, &gs, &h);
+            small::sym_rank2(&mut pbar, -2.0, &gs, h);
             let hc = h * c;
-            small::sym_rank1(&mut pbar, 1.0, &h, &hc);
-            p = p_i;
+            small::sym_rank1(&mut pbar, 1.0, h, &hc);
         }
         // Prediction P- = A P A^T + Q.
         let pbar_prev = small::sandwich_t(&a, &pbar);
