@@ -305,11 +305,11 @@ impl Ldl {
         Ok(self.fixed_row.iter().filter(|&&f| f).count())
     }
 
-    /// Marks in `stale` the rows a factorisation of `vals` must recompute
-    /// after the last one, and returns whether that is not all of them:
-    /// all of them if there was none or it had other signs or thresholds;
-    /// otherwise the rows whose column changed (a NaN counts as a change)
-    /// and their ancestors. The changed values are copied into the last
+    /// Marks in `stale` the rows a factorisation of `vals` must recompute:
+    /// all of them (returning `false`) if there was no last factorisation
+    /// or it had other signs or thresholds; otherwise (returning `true`)
+    /// the rows whose column changed (a NaN counts as a change) and their
+    /// ancestors, with the changed values copied into the last
     /// factorisation's.
     fn mark_stale(&mut self, vals: &[f64], signs: &[i8], delta: f64, eps: f64) -> bool {
         let Some(last) = self
