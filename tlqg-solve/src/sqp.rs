@@ -1252,16 +1252,7 @@ where
             }
             // S = W12 F (`nz x nz`), then Q0 = W11 + S + S^T.
             let s = &mut ws.s;
-            for j in 0..nz {
-                let col = &mut s[j * nz..(j + 1) * nz];
-                col.fill(0.0);
-                for k in f_rows(j, NX, ns) {
-                    let fkj = f[k + j * ns];
-                    for (o, &wik) in col.iter_mut().zip(&w12[k * nz..(k + 1) * nz]) {
-                        *o += wik * fkj;
-                    }
-                }
-            }
+            times_f(w12, nz, f, NX, ns, s);
             let q0 = &mut prep.q0[(t - 1) * nz * nz..t * nz * nz];
             for j in 0..nz {
                 for i in 0..=j {
@@ -1328,17 +1319,7 @@ where
                 for ((o, &a), &b) in mm.iter_mut().zip(w22).zip(&v[..]) {
                     *o = a + b;
                 }
-                // MF = M F, column by column.
-                for j in 0..nz {
-                    let col = &mut mf[j * ns..(j + 1) * ns];
-                    col.fill(0.0);
-                    for k in f_rows(j, NX, ns) {
-                        let fkj = f[k + j * ns];
-                        for (o, &mik) in col.iter_mut().zip(&mm[k * ns..(k + 1) * ns]) {
-                            *o += mik * fkj;
-                        }
-                    }
-                }
+                times_f(mm, ns, f, NX, ns, mf);
                 mc.fill(0.0);
                 for (k, &ck) in cbar.iter().enumerate() {
                     for (o, &mik) in mc.iter_mut().zip(&mm[k * ns..(k + 1) * ns]) {
@@ -1351,26 +1332,14 @@ where
                 for j in 0..nz {
                     let mfj = &mf[j * ns..(j + 1) * ns];
                     for i in 0..=j {
-                        let r = f_rows(i, NX, ns);
-                        let acc: f64 = f[r.start + i * ns..(i + 1) * ns]
-                            .iter()
-                            .zip(&mfj[r])
-                            .map(|(a, b)| a * b)
-                            .sum();
-                        let qv = q0[i + j * nz] + acc;
+                        let qv = q0[i + j * nz] + f_col_dot(f, i, NX, ns, mfj);
                         q[i + j * nz] = qv;
                         q[j + i * nz] = qv;
                     }
                 }
                 let lin0 = &prep.lin0[(t - 1) * nz..t * nz];
                 for (i, (o, &a)) in lin.iter_mut().zip(lin0).enumerate() {
-                    let r = f_rows(i, NX, ns);
-                    let acc: f64 = f[r.start + i * ns..(i + 1) * ns]
-                        .iter()
-                        .zip(&mc[r])
-                        .map(|(a, b)| a * b)
-                        .sum();
-                    *o = a + acc;
+                    *o = a + f_col_dot(f, i, NX, ns, mc);
                 }
                 let qa = |i: usize, j: usize| q[i + j * nz];
                 // The reduced Hessian in the controls must be safely positive definite.
@@ -2623,4 +2592,35 @@ impl Sweep {
 /// the first `nx` for a `P` column (the dynamics do not depend on `P`).
 fn f_rows(j: usize, nx: usize, ns: usize) -> std::ops::Range<usize> {
     if (nx..ns).contains(&j) { nx..ns } else { 0..ns }
+}
+
+/// Column `i` of the sweep's `F` (`ns` rows, its zero block skipped; see
+/// [`f_rows`]) dotted with `v`, summed in ascending rows.
+#[inline(always)]
+fn f_col_dot(f: &[f64], i: usize, nx: usize, ns: usize, v: &[f64]) -> f64 {
+    let r = f_rows(i, nx, ns);
+    f[r.start + i * ns..(i + 1) * ns]
+        .iter()
+        .zip(&v[r])
+        .map(|(a, b)| a * b)
+        .sum()
+}
+
+/// `out = X F` for the sweep's `F` (`ns x nz`, `nz = out.len() / rows`,
+/// its zero block skipped; see [`f_rows`]) and `X` (`rows x ns`), all
+/// column-major: column by column, each a sum over `X`'s columns in
+/// ascending order. (Inlined, so that constant dimensions stay constant.)
+#[inline(always)]
+fn times_f(x: &[f64], rows: usize, f: &[f64], nx: usize, ns: usize, out: &mut [f64]) {
+    let nz = out.len() / rows;
+    for j in 0..nz {
+        let col = &mut out[j * rows..(j + 1) * rows];
+        col.fill(0.0);
+        for k in f_rows(j, nx, ns) {
+            let fkj = f[k + j * ns];
+            for (o, &xik) in col.iter_mut().zip(&x[k * rows..(k + 1) * rows]) {
+                *o += xik * fkj;
+            }
+        }
+    }
 }
