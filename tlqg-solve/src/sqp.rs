@@ -1261,13 +1261,7 @@ where
                     q0[j + i * nz] = v;
                 }
             }
-            let lin0 = &mut prep.lin0[(t - 1) * nz..t * nz];
-            lin0.fill(0.0);
-            for (k, &ck) in cbar.iter().enumerate() {
-                for (o, &wik) in lin0.iter_mut().zip(&w12[k * nz..(k + 1) * nz]) {
-                    *o += wik * ck;
-                }
-            }
+            cols_times(w12, nz, cbar, 0..ns, &mut prep.lin0[(t - 1) * nz..t * nz]);
         }
     }
 
@@ -1320,12 +1314,7 @@ where
                     *o = a + b;
                 }
                 times_f(mm, ns, f, NX, ns, mf);
-                mc.fill(0.0);
-                for (k, &ck) in cbar.iter().enumerate() {
-                    for (o, &mik) in mc.iter_mut().zip(&mm[k * ns..(k + 1) * ns]) {
-                        *o += mik * ck;
-                    }
-                }
+                cols_times(mm, ns, cbar, 0..ns, mc);
                 // Q's upper triangle (dot products of F's and MF's
                 // columns), mirrored.
                 let q0 = &prep.q0[(t - 1) * nz * nz..t * nz * nz];
@@ -2614,13 +2603,26 @@ fn f_col_dot(f: &[f64], i: usize, nx: usize, ns: usize, v: &[f64]) -> f64 {
 fn times_f(x: &[f64], rows: usize, f: &[f64], nx: usize, ns: usize, out: &mut [f64]) {
     let nz = out.len() / rows;
     for j in 0..nz {
-        let col = &mut out[j * rows..(j + 1) * rows];
-        col.fill(0.0);
-        for k in f_rows(j, nx, ns) {
-            let fkj = f[k + j * ns];
-            for (o, &xik) in col.iter_mut().zip(&x[k * rows..(k + 1) * rows]) {
-                *o += xik * fkj;
-            }
+        cols_times(
+            x,
+            rows,
+            &f[j * ns..(j + 1) * ns],
+            f_rows(j, nx, ns),
+            &mut out[j * rows..(j + 1) * rows],
+        );
+    }
+}
+
+/// `out = sum_{k in ks} X[:, k] c[k]` for a column-major `X` of `rows`
+/// rows, summed in ascending `k` (the columns of `X` outside `ks` are
+/// skipped, as `c` is zero there).
+#[inline(always)]
+fn cols_times(x: &[f64], rows: usize, c: &[f64], ks: std::ops::Range<usize>, out: &mut [f64]) {
+    out.fill(0.0);
+    for k in ks {
+        let ck = c[k];
+        for (o, &xik) in out.iter_mut().zip(&x[k * rows..(k + 1) * rows]) {
+            *o += xik * ck;
         }
     }
 }
