@@ -84,9 +84,11 @@ pub use taylor::{
 /// of [`num_dual`] built on `f64` (also nested ones).
 ///
 /// Write model functions as `fn f<D: Scalar>(x: &SVector<D, N>) -> ...`; the
-/// bound is the same as `D: DualNum<Primitive = f64> + Copy`.
-pub trait Scalar: DualNum<Primitive = f64> + Copy {}
-impl<T: DualNum<Primitive = f64> + Copy> Scalar for T {}
+/// bound is the same as `D: DualNum<Primitive = f64> + Copy + Send + Sync`
+/// (every num-dual type on `f64` is all of these; `Send` lets values be
+/// kept in caches that move between threads).
+pub trait Scalar: DualNum<Primitive = f64> + Copy + Send + Sync {}
+impl<T: DualNum<Primitive = f64> + Copy + Send + Sync> Scalar for T {}
 
 /// The real (`f64`) part of any [`Scalar`].
 #[inline]
@@ -129,6 +131,33 @@ pub fn atan2<D: Scalar>(y: D, x: D) -> D {
 #[inline]
 pub fn cst<D: Scalar>(x: f64) -> D {
     D::from(x)
+}
+
+/// Whether `a` and `b` are the same number, every part of it: the value
+/// and each derivative lane (`==` on dual numbers compares the values
+/// only). Decided for `f64` and the first-order duals
+/// `DualSVec<f64, 1..=8>` (the chunk engines' types); `false` for any
+/// other type, so a cache keyed by it is only ever missed, never wrongly
+/// hit. (The type tests fold away once monomorphised.)
+#[inline]
+pub fn same_dual<D: Scalar>(a: &D, b: &D) -> bool {
+    use std::any::Any;
+    let (a, b) = (a as &dyn Any, b as &dyn Any);
+    if let (Some(x), Some(y)) = (a.downcast_ref::<f64>(), b.downcast_ref::<f64>()) {
+        return x == y;
+    }
+    macro_rules! lanes {
+        ($($l:literal),*) => {$(
+            if let (Some(x), Some(y)) = (
+                a.downcast_ref::<num_dual::DualSVec<f64, $l>>(),
+                b.downcast_ref::<num_dual::DualSVec<f64, $l>>(),
+            ) {
+                return x.re == y.re && x.eps == y.eps;
+            }
+        )*};
+    }
+    lanes!(1, 2, 3, 4, 5, 6, 7, 8);
+    false
 }
 
 #[cfg(test)]
@@ -194,6 +223,24 @@ mod tests {
             g[0].is_nan(),
             "num-dual fixed its atan2: this wrapper may go"
         );
+    }
+
+    /// `same_dual` tells duals apart by any lane, not only by the value
+    /// (as `==` does), and answers `false` for types it does not know.
+    #[test]
+    fn same_dual_compares_every_lane() {
+        use super::same_dual;
+        use num_dual::{Dual2_64, DualSVec};
+        let a = DualSVec::<f64, 3>::from_re(1.5).derivative(1);
+        let b = DualSVec::<f64, 3>::from_re(1.5).derivative(2);
+        assert!(a == b, "num-dual's == compares values only");
+        assert!(!same_dual(&a, &b));
+        assert!(same_dual(&a, &a.clone()));
+        assert!(!same_dual(&a, &DualSVec::<f64, 3>::from_re(1.5)));
+        assert!(same_dual(&2.0f64, &2.0));
+        assert!(!same_dual(&2.0f64, &f64::NAN));
+        let c = Dual2_64::from_re(1.0);
+        assert!(!same_dual(&c, &c), "an unknown type is never the same");
     }
 
     proptest! {

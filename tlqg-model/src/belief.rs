@@ -7,10 +7,13 @@ use crate::sensor::Observation;
 use crate::small;
 use crate::sym::{pack, sym_len, symmetrize, unpack};
 use nalgebra::{SMatrix, SVector};
+use std::any::Any;
+use std::cell::RefCell;
 use tlqg_ad::{
     BlockFn, JacobianTaylor, JacobianWorkspace, Scalar, ScalarTaylor, VectorFunction,
     contracted_jacobian_gradient, gradient_nested, hessian_vector_nested, jacobian,
-    jacobian_nested, jacobian_taylor, lanes, lift, lift_first, scalar_taylor2, scalar_taylor3,
+    jacobian_nested, jacobian_taylor, lanes, lift, lift_first, same_dual, scalar_taylor2,
+    scalar_taylor3,
 };
 
 /// The noise of a belief model: `x_0 ~ N(xbar_0, eps^2 Sigma_x0)`,
@@ -268,18 +271,38 @@ impl<M: Dynamics<NX, NU>, S: Observation<NX>, const NX: usize, const NU: usize>
     pub fn stage_taylor(&self, w: &[f64]) -> StageTaylor<NX, NU> {
         let l = StageLayout { nx: NX, nu: NU };
         assert_eq!(w.len(), l.len(), "stage_taylor: w is not a stage vector");
-        let (xp, u, _, xn) = split_stage::<f64, NX, NU>(w);
-        StageTaylor {
-            point: w.to_vec(),
+        let (xp, u, _, _) = split_stage::<f64, NX, NU>(w);
+        let mut taylor = StageTaylor {
+            point: Vec::new(),
             dynamics: jacobian_taylor(&Step(&self.dynamics), &xp, &u),
-            sensor: (0..self.sensor.nz())
-                .map(|i| {
-                    (
-                        scalar_taylor3(|x| self.sensor.measure(i, x), &xn),
-                        scalar_taylor2(|x| self.sensor.noise_var(i, x), &xn),
-                    )
-                })
-                .collect(),
+            sensor: Vec::new(),
+            tapes: RefCell::default(),
+        };
+        self.refresh_stage_taylor(w, &mut taylor);
+        taylor
+    }
+
+    /// [`Self::stage_taylor`] into `taylor`, reusing its storage (also that
+    /// of the forward sweeps it recorded, which are dropped).
+    ///
+    /// # Panics
+    /// If `w` is not a stage vector (`w.len() != StageLayout::len`).
+    pub fn refresh_stage_taylor(&self, w: &[f64], taylor: &mut StageTaylor<NX, NU>) {
+        let l = StageLayout { nx: NX, nu: NU };
+        assert_eq!(w.len(), l.len(), "stage_taylor: w is not a stage vector");
+        let (xp, u, _, xn) = split_stage::<f64, NX, NU>(w);
+        taylor.point.clear();
+        taylor.point.extend_from_slice(w);
+        taylor.dynamics = jacobian_taylor(&Step(&self.dynamics), &xp, &u);
+        taylor.sensor.clear();
+        taylor.sensor.extend((0..self.sensor.nz()).map(|i| {
+            (
+                scalar_taylor3(|x| self.sensor.measure(i, x), &xn),
+                scalar_taylor2(|x| self.sensor.noise_var(i, x), &xn),
+            )
+        }));
+        for (valid, _) in taylor.tapes.get_mut().iter_mut() {
+            *valid = false;
         }
     }
 
@@ -317,9 +340,17 @@ impl<M: Dynamics<NX, NU>, S: Observation<NX>, const NX: usize, const NU: usize>
                 && at(l.x_next(), x_next.as_slice()),
             "covariance_step_lifted: not at the stage point of `taylor`"
         );
+        // (The forward half of `vjp_with`, the same operations as
+        // `update_with`'s; kept for `covariance_step_hessian_at`.)
         let md = Lifted(taylor);
-        let prior = self.prior_from(&md.state_jacobian(x_prev, u_prev), p_prev);
-        self.update_with(&md, &prior, x_next).0
+        if D::NDERIV == 0 {
+            let mut tape = Tape::with_capacity(self.sensor.nz());
+            self.forward(&md, x_prev, u_prev, p_prev, x_next, &mut tape);
+            return tape.post;
+        }
+        taylor.record(x_prev, u_prev, p_prev, x_next, self.sensor.nz(), |tape| {
+            self.forward(&md, x_prev, u_prev, p_prev, x_next, tape)
+        })
     }
 
     /// Reverse mode through one covariance step: the gradients of
@@ -336,12 +367,44 @@ impl<M: Dynamics<NX, NU>, S: Observation<NX>, const NX: usize, const NU: usize>
         x_next: &SVector<D, NX>,
         lambda: &SMatrix<D, NX, NX>,
     ) -> Vjp<D, NX, NU> {
-        self.vjp_with(&Nested(self), x_prev, u_prev, p_prev, x_next, lambda)
+        self.vjp_with(&Nested(self), x_prev, u_prev, p_prev, x_next, lambda, None)
+    }
+
+    /// The forward sweep of [`Self::vjp_with`] into `tape`: `A`, the
+    /// prior `A P A^T + Q`, then one update per measurement, keeping `(h,
+    /// P h, P h / s, s)` and ending with the posterior. The same
+    /// operations, in the same order, as [`Self::prior_from`] and
+    /// [`Self::update_with`].
+    fn forward<D: Scalar>(
+        &self,
+        md: &impl ModelDerivatives<D, NX, NU>,
+        x_prev: &SVector<D, NX>,
+        u_prev: &SVector<D, NU>,
+        p_prev: &SMatrix<D, NX, NX>,
+        x_next: &SVector<D, NX>,
+        tape: &mut Tape<D, NX>,
+    ) {
+        let e2 = self.noise.eps * self.noise.eps;
+        tape.a = md.state_jacobian(x_prev, u_prev);
+        let mut p = self.prior_from(&tape.a, p_prev);
+        tape.meas.clear();
+        for i in 0..self.sensor.nz() {
+            let h = md.sensor_gradient(i, x_next);
+            let r = md.noise_var(i, x_next) * e2;
+            let k = small::mul_vec(&p, &h);
+            let s = h.dot(&k) + r;
+            let ks = k / s;
+            small::sym_rank1(&mut p, -1.0, &ks, &k);
+            tape.meas.push((h, k, ks, s));
+        }
+        tape.post = p;
     }
 
     /// The reverse sweep of [`Self::covariance_step_vjp`], with the model's
     /// own derivatives (`A`, `H`, the noise variances, their derivatives)
-    /// from `md`.
+    /// from `md`, after the forward sweep, or on `recorded` (the forward
+    /// sweep of these very inputs, as [`Self::forward`] left it).
+    #[allow(clippy::too_many_arguments)]
     fn vjp_with<D: Scalar>(
         &self,
         md: &impl ModelDerivatives<D, NX, NU>,
@@ -350,22 +413,20 @@ impl<M: Dynamics<NX, NU>, S: Observation<NX>, const NX: usize, const NU: usize>
         p_prev: &SMatrix<D, NX, NX>,
         x_next: &SVector<D, NX>,
         lambda: &SMatrix<D, NX, NX>,
+        recorded: Option<&Tape<D, NX>>,
     ) -> Vjp<D, NX, NU> {
         let e2 = self.noise.eps * self.noise.eps;
-        // Forward, keeping what the reverse sweep needs.
-        let a = md.state_jacobian(x_prev, u_prev);
-        let mut p = self.prior_from(&a, p_prev);
-        let nz = self.sensor.nz();
-        let mut tape = Vec::with_capacity(nz);
-        for i in 0..nz {
-            let h = md.sensor_gradient(i, x_next);
-            let r = md.noise_var(i, x_next) * e2;
-            let k = small::mul_vec(&p, &h);
-            let s = h.dot(&k) + r;
-            let ks = k / s;
-            small::sym_rank1(&mut p, -1.0, &ks, &k);
-            tape.push((h, k, ks, s));
-        }
+        let own;
+        let Tape { a, post, meas } = match recorded {
+            Some(t) => t,
+            None => {
+                let mut t = Tape::with_capacity(self.sensor.nz());
+                self.forward(md, x_prev, u_prev, p_prev, x_next, &mut t);
+                own = t;
+                &own
+            }
+        };
+        let (mut p, tape, nz) = (*post, meas, meas.len());
         // Reverse.
         let mut pbar = symmetrize(lambda);
         let mut xbar_next = SVector::<D, NX>::from_element(D::from(0.0));
@@ -388,8 +449,8 @@ impl<M: Dynamics<NX, NU>, S: Observation<NX>, const NX: usize, const NU: usize>
             small::sym_rank1(&mut pbar, 1.0, h, &hc);
         }
         // Prediction P- = A P A^T + Q.
-        let pbar_prev = small::sandwich_t(&a, &pbar);
-        let abar = small::mul(&small::mul(&pbar, &a), p_prev).map(|v| v * 2.0);
+        let pbar_prev = small::sandwich_t(a, &pbar);
+        let abar = small::mul(&small::mul(&pbar, a), p_prev).map(|v| v * 2.0);
         let (xbar_prev, ubar) = md.contracted_gradient(x_prev, u_prev, &abar);
         (xbar_prev, ubar, pbar_prev, xbar_next)
     }
@@ -694,7 +755,7 @@ impl<M: Dynamics<NX, NU>, S: Observation<NX>, const NX: usize, const NU: usize> 
         self.n_in()
     }
     fn eval<D: Scalar>(&self, w: &[D], y: &mut [D]) {
-        stage_gradient(self.model, &Nested(self.model), self.lambda, w, y);
+        stage_gradient(self.model, &Nested(self.model), None, self.lambda, w, y);
     }
 }
 
@@ -717,15 +778,24 @@ impl<M: Dynamics<NX, NU>, S: Observation<NX>, const NX: usize, const NU: usize> 
         self.n_in()
     }
     fn eval<D: Scalar>(&self, w: &[D], y: &mut [D]) {
-        stage_gradient(self.model, &Lifted(self.taylor), self.lambda, w, y);
+        stage_gradient(
+            self.model,
+            &Lifted(self.taylor),
+            Some(self.taylor),
+            self.lambda,
+            w,
+            y,
+        );
     }
 }
 
 /// The gradient of `lambda . P+_t` (packed weights) with respect to the
-/// packed stage vector `w`, with the model's derivatives from `md`.
+/// packed stage vector `w`, with the model's derivatives from `md`, on the
+/// forward sweep `recorded` holds for these inputs if it holds one.
 fn stage_gradient<M, S, D, const NX: usize, const NU: usize>(
     model: &BeliefModel<M, S, NX, NU>,
     md: &impl ModelDerivatives<D, NX, NU>,
+    recorded: Option<&StageTaylor<NX, NU>>,
     lambda: &[f64],
     w: &[D],
     y: &mut [D],
@@ -741,7 +811,15 @@ fn stage_gradient<M, S, D, const NX: usize, const NU: usize>(
         let v = lambda[crate::sym::sym_index(NX, i, j)];
         D::from(if i == j { v } else { 0.5 * v })
     });
-    let (gx, gu, gp, gxn) = model.vjp_with(md, &xp, &u, &p, &xn, &lam);
+    let tapes = recorded.map(|t| t.tapes.borrow());
+    let tape = tapes.as_ref().and_then(|t| {
+        t.iter()
+            .filter(|(valid, _)| *valid)
+            .filter_map(|(_, r)| r.downcast_ref::<Recorded<D, NX, NU>>())
+            .find(|r| r.holds(&xp, &u, &p, &xn))
+            .map(|r| &r.tape)
+    });
+    let (gx, gu, gp, gxn) = model.vjp_with(md, &xp, &u, &p, &xn, &lam, tape);
     y[l.x_prev()..l.x_prev() + NX].copy_from_slice(gx.as_slice());
     y[l.u_prev()..l.u_prev() + NU].copy_from_slice(gu.as_slice());
     // A packed off-diagonal entry stands for both (i, j) and (j, i).
@@ -840,7 +918,15 @@ where
 /// `f64` derivatives of the dynamics (the Jacobian `A` to second order)
 /// and of every measurement (to third order) and noise variance (to second
 /// order) at one stage's point; see [`BeliefModel::stage_taylor`].
-#[derive(Clone, Debug)]
+///
+/// It also keeps the forward sweeps that
+/// [`BeliefModel::covariance_step_lifted`] computes in first-order duals
+/// (the first-derivative passes of [`tlqg_ad::jacobian`]), and
+/// [`BeliefModel::covariance_step_hessian_at`]'s passes start their
+/// reverse sweeps from the one whose inputs are theirs, every lane equal
+/// ([`tlqg_ad::same_dual`]): the same numbers, without computing the
+/// forward sweep twice. (Hence not `Sync`: the record is a `RefCell`.)
+#[derive(Debug)]
 pub struct StageTaylor<const NX: usize, const NU: usize> {
     point: Vec<f64>,
     dynamics: JacobianTaylor<NX, NU, NX>,
@@ -849,12 +935,145 @@ pub struct StageTaylor<const NX: usize, const NU: usize> {
         ScalarTaylor<NX>,
         (f64, SVector<f64, NX>, SMatrix<f64, NX, NX>),
     )>,
+    /// [`Recorded`] forward sweeps, of whichever dual type made them,
+    /// each with whether it belongs to this point (kept storage otherwise).
+    #[allow(clippy::type_complexity)]
+    tapes: RefCell<Vec<(bool, Box<dyn Any + Send>)>>,
 }
+
+impl<const NX: usize, const NU: usize> Clone for StageTaylor<NX, NU> {
+    /// A copy of the derivatives, without the recorded sweeps.
+    fn clone(&self) -> Self {
+        Self {
+            point: self.point.clone(),
+            dynamics: self.dynamics.clone(),
+            sensor: self.sensor.clone(),
+            tapes: RefCell::default(),
+        }
+    }
+}
+
+/// Forward sweeps a [`StageTaylor`] keeps at most (the passes of one
+/// stage's Jacobian are two for the built-in models; more are dropped).
+const MAX_TAPES: usize = 8;
 
 impl<const NX: usize, const NU: usize> StageTaylor<NX, NU> {
     /// The packed stage vector the derivatives were taken at.
     pub fn point(&self) -> &[f64] {
         &self.point
+    }
+
+    /// Runs the forward sweep `fill` of these inputs into a kept tape (one
+    /// of the same inputs, else a stale one of the same type, else a new
+    /// one) and returns its posterior.
+    fn record<D: Scalar>(
+        &self,
+        x_prev: &SVector<D, NX>,
+        u_prev: &SVector<D, NU>,
+        p_prev: &SMatrix<D, NX, NX>,
+        x_next: &SVector<D, NX>,
+        nz: usize,
+        fill: impl FnOnce(&mut Tape<D, NX>),
+    ) -> SMatrix<D, NX, NX> {
+        let mut tapes = self.tapes.borrow_mut();
+        let same = tapes.iter().position(|(valid, r)| {
+            *valid
+                && r.downcast_ref::<Recorded<D, NX, NU>>()
+                    .is_some_and(|r| r.holds(x_prev, u_prev, p_prev, x_next))
+        });
+        let slot = same.or_else(|| {
+            tapes
+                .iter()
+                .position(|(valid, r)| !*valid && r.is::<Recorded<D, NX, NU>>())
+        });
+        let slot = slot.unwrap_or_else(|| {
+            if tapes.len() == MAX_TAPES {
+                tapes.clear();
+            }
+            let zero = D::from(0.0);
+            tapes.push((
+                false,
+                Box::new(Recorded::<D, NX, NU> {
+                    input: (
+                        SVector::from_element(zero),
+                        SVector::from_element(zero),
+                        SMatrix::from_element(zero),
+                        SVector::from_element(zero),
+                    ),
+                    tape: Tape::with_capacity(nz),
+                }),
+            ));
+            tapes.len() - 1
+        });
+        let (valid, r) = &mut tapes[slot];
+        // (The slot holds this type, found or made so above.)
+        match r.downcast_mut::<Recorded<D, NX, NU>>() {
+            Some(r) => {
+                r.input = (*x_prev, *u_prev, *p_prev, *x_next);
+                fill(&mut r.tape);
+                *valid = true;
+                r.tape.post
+            }
+            None => {
+                let mut tape = Tape::with_capacity(nz);
+                fill(&mut tape);
+                tape.post
+            }
+        }
+    }
+}
+
+/// What the covariance step's forward sweep leaves for the reverse one:
+/// `A`, the posterior, and per measurement `(h, P h, P h / s, s)` with the
+/// covariance `P` before that measurement's update.
+#[derive(Debug)]
+struct Tape<D, const NX: usize> {
+    a: SMatrix<D, NX, NX>,
+    post: SMatrix<D, NX, NX>,
+    #[allow(clippy::type_complexity)]
+    meas: Vec<(SVector<D, NX>, SVector<D, NX>, SVector<D, NX>, D)>,
+}
+
+impl<D: Scalar, const NX: usize> Tape<D, NX> {
+    fn with_capacity(nz: usize) -> Self {
+        let zero = SMatrix::from_element(D::from(0.0));
+        Self {
+            a: zero,
+            post: zero,
+            meas: Vec::with_capacity(nz),
+        }
+    }
+}
+
+/// A [`Tape`] with the inputs `(x_{t-1}, u_{t-1}, P+_{t-1}, x_t)` it was
+/// computed from.
+#[derive(Debug)]
+struct Recorded<D, const NX: usize, const NU: usize> {
+    #[allow(clippy::type_complexity)]
+    input: (
+        SVector<D, NX>,
+        SVector<D, NU>,
+        SMatrix<D, NX, NX>,
+        SVector<D, NX>,
+    ),
+    tape: Tape<D, NX>,
+}
+
+impl<D: Scalar, const NX: usize, const NU: usize> Recorded<D, NX, NU> {
+    /// Whether these are the inputs, every lane of every entry.
+    fn holds(
+        &self,
+        x_prev: &SVector<D, NX>,
+        u_prev: &SVector<D, NU>,
+        p_prev: &SMatrix<D, NX, NX>,
+        x_next: &SVector<D, NX>,
+    ) -> bool {
+        let same = |a: &[D], b: &[D]| a.iter().zip(b).all(|(a, b)| same_dual(a, b));
+        let (xp, u, p, xn) = &self.input;
+        same(xp.as_slice(), x_prev.as_slice())
+            && same(u.as_slice(), u_prev.as_slice())
+            && same(p.as_slice(), p_prev.as_slice())
+            && same(xn.as_slice(), x_next.as_slice())
     }
 }
 
@@ -968,5 +1187,117 @@ impl<const NX: usize, const NU: usize> BeliefTrajectory<NX, NU> {
     /// `sum_{t=1..K} tr(P+_t)`.
     pub fn trace_sum(&self) -> f64 {
         self.posteriors.iter().skip(1).map(|p| p.trace()).sum()
+    }
+}
+
+#[cfg(test)]
+mod tape_tests {
+    use super::*;
+    use crate::{Noise, RangeBearing, Unicycle};
+    use nalgebra::DMatrix;
+    use tlqg_ad::num_dual::DualSVec;
+
+    fn model() -> BeliefModel<Unicycle, RangeBearing, 3, 2> {
+        BeliefModel::new(
+            Unicycle { dt: 0.1 },
+            RangeBearing::new(vec![[1.2, 0.4], [4.0, 0.6]], 0.01, 0.1),
+            Noise::diagonal(1.0, [0.01; 3], [0.01; 3]),
+        )
+        .unwrap()
+    }
+
+    fn stage(shift: f64) -> Vec<f64> {
+        let m = model();
+        let (xp, u) = (
+            SVector::from([0.3 + shift, -0.2, 0.4]),
+            SVector::from([0.8, -0.5]),
+        );
+        let xn = m.dynamics().step(&xp, &u);
+        let mut w = xp.as_slice().to_vec();
+        w.extend_from_slice(u.as_slice());
+        w.extend_from_slice(&[0.02, 0.003, -0.001, 0.03, 0.002, 0.01]);
+        w.extend_from_slice(xn.as_slice());
+        w
+    }
+
+    fn hessian(
+        m: &BeliefModel<Unicycle, RangeBearing, 3, 2>,
+        t: &StageTaylor<3, 2>,
+    ) -> DMatrix<f64> {
+        let lambda = [1.0, -0.4, 0.3, 2.0, 0.1, -0.7];
+        let (mut g, mut h) = (vec![0.0; 14], DMatrix::zeros(14, 14));
+        m.covariance_step_hessian_at(t, &lambda, &mut g, &mut h, &mut JacobianWorkspace::new());
+        h
+    }
+
+    fn first_derivatives(m: &BeliefModel<Unicycle, RangeBearing, 3, 2>, t: &StageTaylor<3, 2>) {
+        let (mut v, mut j) = (vec![0.0; 6], DMatrix::zeros(6, 14));
+        jacobian(
+            &m.covariance_step_lifted_fn(t),
+            t.point(),
+            &mut v,
+            &mut j,
+            &mut JacobianWorkspace::new(),
+        );
+    }
+
+    fn valid(t: &StageTaylor<3, 2>) -> usize {
+        t.tapes.borrow().iter().filter(|(v, _)| *v).count()
+    }
+
+    /// The first-derivative passes record their forward sweeps, the
+    /// Hessian's passes start from them, and the Hessian is the very same
+    /// as without them; a refresh to another point drops them.
+    #[test]
+    fn the_hessian_reuses_the_recorded_forward_sweeps() {
+        let m = model();
+        let w = stage(0.0);
+        let fresh = m.stage_taylor(&w);
+        let want = hessian(&m, &fresh);
+        assert_eq!(valid(&fresh), 0, "the Hessian records nothing");
+        let mut t = m.stage_taylor(&w);
+        first_derivatives(&m, &t);
+        // 14 inputs: two passes of seven lanes.
+        assert_eq!(valid(&t), 2);
+        let got = hessian(&m, &t);
+        assert!(
+            got.iter()
+                .zip(want.iter())
+                .all(|(a, b)| a.to_bits() == b.to_bits()),
+            "the replayed Hessian differs"
+        );
+        // Again: the passes overwrite their own tapes.
+        first_derivatives(&m, &t);
+        assert_eq!(valid(&t), 2);
+        // Poisoned tapes poison the Hessian: they are what it reads.
+        for (_, r) in t.tapes.borrow_mut().iter_mut() {
+            let r = r
+                .downcast_mut::<Recorded<DualSVec<f64, 7>, 3, 2>>()
+                .unwrap();
+            r.tape.post[(0, 0)] = DualSVec::from_re(f64::NAN);
+        }
+        assert!(hessian(&m, &t).iter().any(|v| v.is_nan()));
+        // At another point the old tapes do not count.
+        let w2 = stage(0.1);
+        m.refresh_stage_taylor(&w2, &mut t);
+        assert_eq!(valid(&t), 0);
+        let want2 = hessian(&m, &m.stage_taylor(&w2));
+        let got2 = hessian(&m, &t);
+        assert!(
+            got2.iter()
+                .zip(want2.iter())
+                .all(|(a, b)| a.to_bits() == b.to_bits())
+        );
+        // And their storage is reused for the new point's sweeps.
+        first_derivatives(&m, &t);
+        assert_eq!((valid(&t), t.tapes.borrow().len()), (2, 2));
+        assert!(
+            hessian(&m, &t)
+                .iter()
+                .zip(want2.iter())
+                .all(|(a, b)| a.to_bits() == b.to_bits())
+        );
+        // A clone keeps the derivatives, not the sweeps.
+        assert_eq!(valid(&t.clone()), 0);
     }
 }

@@ -330,6 +330,21 @@ where
         &DMatrix::from_column_slice(m, 1, &val),
     );
     out.push("covariance step: Jacobian (lifted) vs nested", &ljac, &jac);
+    // That pass kept its forward sweeps in `taylor`; the Hessian's
+    // reverse sweeps start from them.
+    let (mut rgrad, mut rhess) = (vec![0.0; n], DMatrix::zeros(n, n));
+    model.covariance_step_hessian_at(
+        &taylor,
+        &lambda,
+        &mut rgrad,
+        &mut rhess,
+        &mut JacobianWorkspace::new(),
+    );
+    out.push(
+        "covariance step: Hessian on the recorded sweeps",
+        &rhess,
+        &hess,
+    );
     let g = CovarianceGradient {
         model,
         lambda: &lambda,

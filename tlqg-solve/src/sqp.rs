@@ -730,11 +730,18 @@ where
         // The model's derivatives to third order serve the exact Hessian
         // too; without it, nested duals are cheaper.
         let lifted = self.set.hessian == HessianMode::Exact;
-        self.taylors.clear();
+        if !lifted {
+            self.taylors.clear();
+        }
         for t in 1..=self.lay.k {
             let c = &mut self.stages[t - 1];
             if lifted {
-                self.taylors.push(prob.model.stage_taylor(&c.w));
+                // (In place: the storage, also of the forward sweeps the
+                // Hessian reuses, is kept from one iterate to the next.)
+                match self.taylors.get_mut(t - 1) {
+                    Some(tay) => prob.model.refresh_stage_taylor(&c.w, tay),
+                    None => self.taylors.push(prob.model.stage_taylor(&c.w)),
+                }
             }
             jacobian(
                 &StageFn::new(&prob.model, self.taylors.get(t - 1)),
