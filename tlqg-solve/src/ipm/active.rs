@@ -387,7 +387,7 @@ impl Setup {
             a.r3[bi] = -a.fc[bi];
         }
         let size = inf_norm(&a.r1).max(inf_norm(&a.r2)).max(inf_norm(&a.r3));
-        for _ in 0..=MAX_REFINE {
+        for pass in 0..=MAX_REFINE {
             // Correction: (H + rho C^T C) c_x + A_e^T c_y = r1 + rho C^T r3,
             // A_e c_x - reg c_y = r2, c_w = rho (C c_x - r3).
             for (bi, b) in self.blocks.iter().enumerate() {
@@ -427,8 +427,11 @@ impl Setup {
                     a.dw[bi] += a.rho[bi] * (cx - a.r3[bi]);
                 }
             }
-            // The exact system's residual at (dx, dy, dw).
-            self.ineq.mul(&a.dx, &mut a.g);
+            // The exact system's residual at (dx, dy, dw). (On the first
+            // pass `dx` is this correction, whose `G dx` is in `a.g`.)
+            if pass > 0 {
+                self.ineq.mul(&a.dx, &mut a.g);
+            }
             for (bi, b) in self.blocks.iter().enumerate() {
                 let r = b.start..b.start + b.dim;
                 if !a.active[bi] {
