@@ -1308,13 +1308,28 @@ impl Setup {
 /// The largest magnitude in `v`; NaN if any entry is NaN (so that a
 /// non-finite residual never passes for a small one).
 fn inf_norm(v: &[f64]) -> f64 {
-    v.iter().fold(0.0f64, |a, &x| {
-        if x.is_nan() || x.abs() > a {
-            x.abs()
-        } else {
-            a
+    // Branch-free, in four lanes: the largest of the magnitudes is the
+    // same in any order; NaN is tracked on the side (a NaN magnitude
+    // never wins a comparison).
+    let (mut m, mut nan) = ([0.0f64; 4], false);
+    let mut chunks = v.chunks_exact(4);
+    for c in &mut chunks {
+        for k in 0..4 {
+            let x = c[k].abs();
+            m[k] = if x > m[k] { x } else { m[k] };
+            nan |= x.is_nan();
         }
-    })
+    }
+    for &x in chunks.remainder() {
+        let x = x.abs();
+        m[0] = if x > m[0] { x } else { m[0] };
+        nan |= x.is_nan();
+    }
+    if nan {
+        return f64::NAN;
+    }
+    let (a, b) = (m[0].max(m[1]), m[2].max(m[3]));
+    a.max(b)
 }
 
 /// `out = op v`, block by block, each block with its own scaling
