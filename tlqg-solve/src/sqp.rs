@@ -757,10 +757,12 @@ where
                 &mut c.ojac,
                 &mut self.jws,
             );
-            if c.sjac.iter().any(|v| !v.is_finite()) {
+            if c.sjac.as_slice().iter().any(|v| !v.is_finite()) {
                 return Err(non_finite("Jacobian of the dynamics or covariance step", t));
             }
-            if c.ojac.iter().any(|v| !v.is_finite()) || c.oval.iter().any(|v| !v.is_finite()) {
+            if c.ojac.as_slice().iter().any(|v| !v.is_finite())
+                || c.oval.iter().any(|v| !v.is_finite())
+            {
                 return Err(non_finite("cost or constraint gradient", t));
             }
         }
@@ -877,7 +879,12 @@ where
                     &mut c.shess,
                     &mut self.jws,
                 );
-                if c.shess.iter().chain(c.dhess.iter()).any(|v| !v.is_finite()) {
+                if c.shess
+                    .as_slice()
+                    .iter()
+                    .chain(c.dhess.as_slice())
+                    .any(|v| !v.is_finite())
+                {
                     return Err(non_finite("Hessian of the dynamics or covariance step", t));
                 }
                 // (x_{t-1}, u_{t-1}) lead the stage vector `w`.
@@ -903,7 +910,7 @@ where
                 &mut c.ohess,
                 &mut self.hws,
             );
-            if c.ohess.iter().any(|v| !v.is_finite()) {
+            if c.ohess.as_slice().iter().any(|v| !v.is_finite()) {
                 return Err(non_finite("Hessian of the cost or constraints", t));
             }
             scatter_add(c.ohess.as_slice(), vm, hw.as_mut_slice(), nwin);
