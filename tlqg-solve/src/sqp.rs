@@ -850,7 +850,7 @@ where
             // (Owned while it is filled: the compiler then keeps its shape
             // in registers.)
             let mut hw = std::mem::take(&mut windows[t - 1]);
-            hw.fill(0.0);
+            hw.as_mut_slice().fill(0.0);
             let c = &mut self.stages[t - 1];
             if exact {
                 // Dynamics: -lambda_dyn . f over (x_{t-1}, u_{t-1}), second-order forward.
