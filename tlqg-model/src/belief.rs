@@ -8,7 +8,7 @@ use crate::small;
 use crate::sym::{pack, sym_len, symmetrize, unpack};
 use nalgebra::{SMatrix, SVector};
 use std::any::Any;
-use std::cell::RefCell;
+use std::cell::{Ref, RefCell};
 use tlqg_ad::{
     BlockFn, JacobianTaylor, JacobianWorkspace, Scalar, ScalarTaylor, VectorFunction,
     contracted_jacobian_gradient, gradient_nested, hessian_vector_nested, jacobian,
@@ -226,22 +226,40 @@ impl<M: Dynamics<NX, NU>, S: Observation<NX>, const NX: usize, const NU: usize>
         p_prior: &SMatrix<D, NX, NX>,
         x: &SVector<D, NX>,
     ) -> (SMatrix<D, NX, NX>, (f64, usize)) {
-        let e2 = self.noise.eps * self.noise.eps;
         let mut p = *p_prior;
+        let min_s = self.update_in_place(md, &mut p, x, |_| {});
+        (p, min_s)
+    }
+
+    /// The measurement updates of [`Self::update`] on `p`, in place, handing
+    /// each measurement's `(h, P h, P h / s, s)` (with `P` before its
+    /// update) to `keep`; returns the smallest innovation variance and its
+    /// component. The one loop behind both [`Self::update_with`] and the
+    /// reverse sweep's [`Self::forward`].
+    #[allow(clippy::type_complexity)]
+    fn update_in_place<D: Scalar>(
+        &self,
+        md: &impl ModelDerivatives<D, NX, NU>,
+        p: &mut SMatrix<D, NX, NX>,
+        x: &SVector<D, NX>,
+        mut keep: impl FnMut((SVector<D, NX>, SVector<D, NX>, SVector<D, NX>, D)),
+    ) -> (f64, usize) {
+        let e2 = self.noise.eps * self.noise.eps;
         let mut min_s = (f64::INFINITY, 0);
         for i in 0..self.sensor.nz() {
             let h = md.sensor_gradient(i, x);
             let r = md.noise_var(i, x) * e2;
-            let ph = small::mul_vec(&p, &h);
+            let ph = small::mul_vec(p, &h);
             let s = h.dot(&ph) + r;
             // `!(a >= b)` also catches NaN.
             if s.re().is_nan() || s.re() < min_s.0 {
                 min_s = (s.re(), i);
             }
             let k = ph / s;
-            small::sym_rank1(&mut p, -1.0, &k, &ph);
+            small::sym_rank1(p, -1.0, &k, &ph);
+            keep((h, ph, k, s));
         }
-        (p, min_s)
+        min_s
     }
 
     /// One step of the covariance recursion: `(P-_t, P+_t)` from
@@ -340,14 +358,13 @@ impl<M: Dynamics<NX, NU>, S: Observation<NX>, const NX: usize, const NU: usize>
                 && at(l.x_next(), x_next.as_slice()),
             "covariance_step_lifted: not at the stage point of `taylor`"
         );
-        // (The forward half of `vjp_with`, the same operations as
-        // `update_with`'s; kept for `covariance_step_hessian_at`.)
         let md = Lifted(taylor);
         if D::NDERIV == 0 {
-            let mut tape = Tape::with_capacity(self.sensor.nz());
-            self.forward(&md, x_prev, u_prev, p_prev, x_next, &mut tape);
-            return tape.post;
+            // (No derivatives: nothing for a Hessian pass to reuse.)
+            let prior = self.prior_from(&md.state_jacobian(x_prev, u_prev), p_prev);
+            return self.update_with(&md, &prior, x_next).0;
         }
+        // The forward half of `vjp_with`, kept for `covariance_step_hessian_at`.
         taylor.record(x_prev, u_prev, p_prev, x_next, self.sensor.nz(), |tape| {
             self.forward(&md, x_prev, u_prev, p_prev, x_next, tape)
         })
@@ -371,10 +388,9 @@ impl<M: Dynamics<NX, NU>, S: Observation<NX>, const NX: usize, const NU: usize>
     }
 
     /// The forward sweep of [`Self::vjp_with`] into `tape`: `A`, the
-    /// prior `A P A^T + Q`, then one update per measurement, keeping `(h,
-    /// P h, P h / s, s)` and ending with the posterior. The same
-    /// operations, in the same order, as [`Self::prior_from`] and
-    /// [`Self::update_with`].
+    /// prior `A P A^T + Q` ([`Self::prior_from`]), then the measurement
+    /// updates ([`Self::update_in_place`]), keeping `(h, P h, P h / s, s)`
+    /// and ending with the posterior.
     fn forward<D: Scalar>(
         &self,
         md: &impl ModelDerivatives<D, NX, NU>,
@@ -384,19 +400,10 @@ impl<M: Dynamics<NX, NU>, S: Observation<NX>, const NX: usize, const NU: usize>
         x_next: &SVector<D, NX>,
         tape: &mut Tape<D, NX>,
     ) {
-        let e2 = self.noise.eps * self.noise.eps;
         tape.a = md.state_jacobian(x_prev, u_prev);
         let mut p = self.prior_from(&tape.a, p_prev);
         tape.meas.clear();
-        for i in 0..self.sensor.nz() {
-            let h = md.sensor_gradient(i, x_next);
-            let r = md.noise_var(i, x_next) * e2;
-            let k = small::mul_vec(&p, &h);
-            let s = h.dot(&k) + r;
-            let ks = k / s;
-            small::sym_rank1(&mut p, -1.0, &ks, &k);
-            tape.meas.push((h, k, ks, s));
-        }
+        self.update_in_place(md, &mut p, x_next, |m| tape.meas.push(m));
         tape.post = p;
     }
 
@@ -811,15 +818,8 @@ fn stage_gradient<M, S, D, const NX: usize, const NU: usize>(
         let v = lambda[crate::sym::sym_index(NX, i, j)];
         D::from(if i == j { v } else { 0.5 * v })
     });
-    let tapes = recorded.map(|t| t.tapes.borrow());
-    let tape = tapes.as_ref().and_then(|t| {
-        t.iter()
-            .filter(|(valid, _)| *valid)
-            .filter_map(|(_, r)| r.downcast_ref::<Recorded<D, NX, NU>>())
-            .find(|r| r.holds(&xp, &u, &p, &xn))
-            .map(|r| &r.tape)
-    });
-    let (gx, gu, gp, gxn) = model.vjp_with(md, &xp, &u, &p, &xn, &lam, tape);
+    let tape = recorded.and_then(|t| t.recorded(&xp, &u, &p, &xn));
+    let (gx, gu, gp, gxn) = model.vjp_with(md, &xp, &u, &p, &xn, &lam, tape.as_deref());
     y[l.x_prev()..l.x_prev() + NX].copy_from_slice(gx.as_slice());
     y[l.u_prev()..l.u_prev() + NU].copy_from_slice(gu.as_slice());
     // A packed off-diagonal entry stands for both (i, j) and (j, i).
@@ -937,9 +937,12 @@ pub struct StageTaylor<const NX: usize, const NU: usize> {
     )>,
     /// [`Recorded`] forward sweeps, of whichever dual type made them,
     /// each with whether it belongs to this point (kept storage otherwise).
-    #[allow(clippy::type_complexity)]
-    tapes: RefCell<Vec<(bool, Box<dyn Any + Send>)>>,
+    tapes: RefCell<Vec<Slot>>,
 }
+
+/// A kept forward sweep (a [`Recorded`] of some dual type) and whether it
+/// belongs to the current point (its storage is kept either way).
+type Slot = (bool, Box<dyn Any + Send>);
 
 impl<const NX: usize, const NU: usize> Clone for StageTaylor<NX, NU> {
     /// A copy of the derivatives, without the recorded sweeps.
@@ -963,6 +966,38 @@ impl<const NX: usize, const NU: usize> StageTaylor<NX, NU> {
         &self.point
     }
 
+    /// Where in `tapes` the valid record of these inputs is, if any.
+    fn matching<D: Scalar>(
+        tapes: &[Slot],
+        x_prev: &SVector<D, NX>,
+        u_prev: &SVector<D, NU>,
+        p_prev: &SMatrix<D, NX, NX>,
+        x_next: &SVector<D, NX>,
+    ) -> Option<usize> {
+        tapes.iter().position(|(valid, r)| {
+            *valid
+                && r.downcast_ref::<Recorded<D, NX, NU>>()
+                    .is_some_and(|r| r.holds(x_prev, u_prev, p_prev, x_next))
+        })
+    }
+
+    /// The kept forward sweep of these inputs, if there is one.
+    fn recorded<D: Scalar>(
+        &self,
+        x_prev: &SVector<D, NX>,
+        u_prev: &SVector<D, NU>,
+        p_prev: &SMatrix<D, NX, NX>,
+        x_next: &SVector<D, NX>,
+    ) -> Option<Ref<'_, Tape<D, NX>>> {
+        Ref::filter_map(self.tapes.borrow(), |t| {
+            let i = Self::matching(t, x_prev, u_prev, p_prev, x_next)?;
+            t[i].1
+                .downcast_ref::<Recorded<D, NX, NU>>()
+                .map(|r| &r.tape)
+        })
+        .ok()
+    }
+
     /// Runs the forward sweep `fill` of these inputs into a kept tape (one
     /// of the same inputs, else a stale one of the same type, else a new
     /// one) and returns its posterior.
@@ -976,11 +1011,7 @@ impl<const NX: usize, const NU: usize> StageTaylor<NX, NU> {
         fill: impl FnOnce(&mut Tape<D, NX>),
     ) -> SMatrix<D, NX, NX> {
         let mut tapes = self.tapes.borrow_mut();
-        let same = tapes.iter().position(|(valid, r)| {
-            *valid
-                && r.downcast_ref::<Recorded<D, NX, NU>>()
-                    .is_some_and(|r| r.holds(x_prev, u_prev, p_prev, x_next))
-        });
+        let same = Self::matching(&tapes, x_prev, u_prev, p_prev, x_next);
         let slot = same.or_else(|| {
             tapes
                 .iter()
@@ -1193,18 +1224,10 @@ impl<const NX: usize, const NU: usize> BeliefTrajectory<NX, NU> {
 #[cfg(test)]
 mod tape_tests {
     use super::*;
-    use crate::{Noise, RangeBearing, Unicycle};
+    use crate::tests::paper_model as model;
+    use crate::{RangeBearing, Unicycle};
     use nalgebra::DMatrix;
     use tlqg_ad::num_dual::DualSVec;
-
-    fn model() -> BeliefModel<Unicycle, RangeBearing, 3, 2> {
-        BeliefModel::new(
-            Unicycle { dt: 0.1 },
-            RangeBearing::new(vec![[1.2, 0.4], [4.0, 0.6]], 0.01, 0.1),
-            Noise::diagonal(1.0, [0.01; 3], [0.01; 3]),
-        )
-        .unwrap()
-    }
 
     fn stage(shift: f64) -> Vec<f64> {
         let m = model();

@@ -92,7 +92,8 @@ sensor_table! {
     pair_derivatives: (RangeBearing::new(LANDMARKS.to_vec(), 0.01, 0.1), PositionSensor::new([0.0, 0.0], 0.1, 0.1)), 3;
 }
 
-fn paper_model() -> BeliefModel<Unicycle, RangeBearing, 3, 2> {
+/// The paper's car with its two landmarks (also `belief::tape_tests`' model).
+pub(crate) fn paper_model() -> BeliefModel<Unicycle, RangeBearing, 3, 2> {
     BeliefModel::new(
         Unicycle { dt: 0.1 },
         RangeBearing::new(LANDMARKS.to_vec(), 0.01, 0.1),
