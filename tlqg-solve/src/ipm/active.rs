@@ -30,7 +30,9 @@
 //! iterations) the interior point runs as it would without the step, so
 //! the step changes the time, not the answer's quality.
 
-use super::{IpmSettings, Setup, cone_margin, inf_norm};
+use super::cones::cone_margin;
+use super::setup::Setup;
+use super::{IpmSettings, inf_norm};
 use crate::qp::{ConicQp, QpSolution, QpStatus};
 
 /// Newton iterations before the step gives up.

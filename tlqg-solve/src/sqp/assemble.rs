@@ -1,0 +1,360 @@
+//! The conic subproblem at the iterate: the fixed sparsity patterns of
+//! `A` and `P`, their values in that order, the vectors `b` and `q`, and
+//! the subproblem assembled from the convexified blocks and solved.
+
+use super::augment::Aug;
+use super::state::Sqp;
+use crate::plan::Status;
+use crate::problem::StageConstraints;
+use crate::qp::{ConicBackend, ConicQp};
+use faer::sparse::{Pair, SparseColMat, SymbolicSparseColMat};
+use nalgebra::DMatrix;
+use std::time::Instant;
+use tlqg_model::sym::pack;
+use tlqg_model::{Cost, Dynamics, Observation};
+
+/// Growth of the control-block shift `mu` when the Riccati sweep fails
+/// while the iterate is infeasible.
+const MU_GROWTH: f64 = 10.0;
+
+/// The same once the iterate is feasible (see [`Sqp::subproblem`]).
+const MU_GROWTH_FEASIBLE: f64 = 2.0;
+
+/// Collects `(row, col)` pairs or values in one fixed order.
+pub(super) enum Emit<'v> {
+    Pattern(Vec<Pair<usize, usize>>),
+    Values(&'v mut Vec<f64>),
+}
+
+impl Emit<'_> {
+    #[inline]
+    pub(super) fn push(&mut self, row: usize, col: usize, val: f64) {
+        match self {
+            Emit::Pattern(p) => p.push(Pair { row, col }),
+            Emit::Values(v) => v.push(val),
+        }
+    }
+}
+
+impl<M, S, C, G, const NX: usize, const NU: usize> Sqp<'_, M, S, C, G, NX, NU>
+where
+    M: Dynamics<NX, NU>,
+    S: Observation<NX>,
+    C: Cost<NX, NU>,
+    G: StageConstraints<NX, NU>,
+{
+    /// Fixes the sparsity patterns of `A` and `P` once.
+    pub(super) fn build_patterns(&mut self) {
+        let mut e = Emit::Pattern(Vec::new());
+        self.emit_a(&mut e);
+        let Emit::Pattern(pairs) = e else {
+            unreachable!()
+        };
+        let (sym, ord) =
+            SymbolicSparseColMat::try_new_from_indices(self.lay.rows, self.lay.n, &pairs)
+                .expect("A pattern");
+        self.a_sym = sym;
+        self.a_ord = ord;
+        let mut e = Emit::Pattern(Vec::new());
+        let nz = NX + self.lay.m + NU;
+        let blocks = vec![DMatrix::zeros(nz, nz); self.lay.k];
+        self.emit_p(&blocks, &mut e);
+        let Emit::Pattern(pairs) = e else {
+            unreachable!()
+        };
+        let (sym, ord) = SymbolicSparseColMat::try_new_from_indices(self.lay.n, self.lay.n, &pairs)
+            .expect("P pattern");
+        self.p_sym = sym;
+        self.p_ord = ord;
+    }
+
+    /// Emits the constraint matrix in its fixed order.
+    pub(super) fn emit_a(&self, e: &mut Emit<'_>) {
+        let l = &self.lay;
+        let m = l.m;
+        for t in 1..=l.k {
+            let sj = &self.stages[t - 1].sjac;
+            for i in 0..NX {
+                let r = l.dyn_row(t) + i;
+                if t >= 2 {
+                    for j in 0..NX {
+                        e.push(r, l.col_x(t - 1) + j, -sj[(i, j)]);
+                    }
+                }
+                for j in 0..NU {
+                    e.push(r, l.col_u(t) + j, -sj[(i, NX + j)]);
+                }
+                e.push(r, l.col_x(t) + i, 1.0);
+            }
+            for i in 0..m {
+                let r = l.cov_row(t) + i;
+                let ri = NX + i;
+                if t >= 2 {
+                    for j in 0..NX {
+                        e.push(r, l.col_x(t - 1) + j, -sj[(ri, j)]);
+                    }
+                    for j in 0..m {
+                        e.push(r, l.col_p(t - 1) + j, -sj[(ri, NX + NU + j)]);
+                    }
+                }
+                for j in 0..NU {
+                    e.push(r, l.col_u(t) + j, -sj[(ri, NX + j)]);
+                }
+                for j in 0..NX {
+                    e.push(r, l.col_x(t) + j, -sj[(ri, NX + NU + m + j)]);
+                }
+                e.push(r, l.col_p(t) + i, 1.0);
+            }
+        }
+        for t in 1..=l.k {
+            let oj = &self.stages[t - 1].ojac;
+            for j in 0..l.nk {
+                let r = l.keep_row(t, j);
+                for jj in 0..NX {
+                    e.push(r, l.col_x(t) + jj, oj[(1 + j, jj)]);
+                }
+                e.push(r, l.keep_slack(t, j), -1.0);
+            }
+            for i in 0..l.ng {
+                let r = l.user_row(t, i);
+                for jj in 0..NX {
+                    e.push(r, l.col_x(t) + jj, oj[(1 + l.nk + i, jj)]);
+                }
+                for jj in 0..NU {
+                    e.push(r, l.col_u(t) + jj, oj[(1 + l.nk + i, NX + m + jj)]);
+                }
+                e.push(r, l.user_slack(t, i), -1.0);
+            }
+        }
+        for col in l.n_main..l.n {
+            e.push(l.slack_row(col), col, -1.0);
+        }
+        for t in 1..=l.k {
+            for (idx, &(i, upper, _)) in l.bx.iter().enumerate() {
+                e.push(
+                    l.bx_row(t, idx),
+                    l.col_x(t) + i,
+                    if upper { 1.0 } else { -1.0 },
+                );
+            }
+            for (idx, &(i, upper, _)) in l.bu.iter().enumerate() {
+                e.push(
+                    l.bu_row(t, idx),
+                    l.col_u(t) + i,
+                    if upper { 1.0 } else { -1.0 },
+                );
+            }
+        }
+        for t in 1..=l.k {
+            for i in 0..NU {
+                e.push(l.tr_row(t, i), l.col_u(t) + i, 1.0);
+                e.push(l.tr_row(t, i) + 1, l.col_u(t) + i, -1.0);
+            }
+        }
+        if l.has_goal {
+            e.push(l.goal_row(), l.goal_slack(), -1.0);
+            for i in 0..NX {
+                e.push(l.goal_row() + 1 + i, l.col_x(l.k) + i, -1.0);
+            }
+        }
+        if l.has_ctrl {
+            for t in 1..=l.k {
+                for i in 0..NU {
+                    e.push(l.ctrl_row(t) + 1 + i, l.col_u(t) + i, -1.0);
+                }
+            }
+        }
+    }
+
+    /// Emits the upper triangle of the Hessian in its fixed order: one
+    /// block per stage over `(x_{t-1}, P_{t-1}, u_{t-1})` (contiguous
+    /// columns; stage 1 only `u_0`), plus the diagonal regularisation.
+    pub(super) fn emit_p(&self, blocks: &[DMatrix<f64>], e: &mut Emit<'_>) {
+        let l = &self.lay;
+        let ns = NX + l.m;
+        let nz = ns + NU;
+        for t in 1..=l.k {
+            let blk = &blocks[t - 1];
+            let (first, base) = if t == 1 {
+                (ns, l.col_u(1))
+            } else {
+                (0, l.col_x(t - 1))
+            };
+            for a in first..nz {
+                for b2 in a..nz {
+                    e.push(base + a - first, base + b2 - first, blk[(a, b2)]);
+                }
+            }
+        }
+        for c in 0..l.n {
+            e.push(c, c, self.reg);
+        }
+    }
+
+    /// Right-hand side `b` and linear term `q` at the current iterate.
+    pub(crate) fn fill_vectors(&mut self) {
+        let l = &self.lay;
+        let m = l.m;
+        let it = &self.it;
+        let mut pk = vec![0.0; m];
+        self.q.fill(0.0);
+        let mut gaps = 0.0;
+        for t in 1..=l.k {
+            let c = &self.stages[t - 1];
+            for i in 0..NX {
+                self.b[l.dyn_row(t) + i] = -(it.x[t][i] - c.sval[i]);
+                gaps += (it.x[t][i] - c.sval[i]).abs();
+            }
+            pack(&it.p[t], &mut pk);
+            for i in 0..m {
+                self.b[l.cov_row(t) + i] = -(pk[i] - c.sval[NX + i]);
+            }
+            for j in 0..l.nk {
+                self.b[l.keep_row(t, j)] = -c.oval[1 + j];
+            }
+            for i in 0..l.ng {
+                self.b[l.user_row(t, i)] = -c.oval[1 + l.nk + i];
+            }
+            for (idx, &(i, upper, bound)) in l.bx.iter().enumerate() {
+                self.b[l.bx_row(t, idx)] = if upper {
+                    bound - it.x[t][i]
+                } else {
+                    it.x[t][i] - bound
+                };
+            }
+            for (idx, &(i, upper, bound)) in l.bu.iter().enumerate() {
+                self.b[l.bu_row(t, idx)] = if upper {
+                    bound - it.u[t - 1][i]
+                } else {
+                    it.u[t - 1][i] - bound
+                };
+            }
+            for i in 0..NU {
+                let delta = self.radius * self.control_scale[i];
+                self.b[l.tr_row(t, i)] = delta;
+                self.b[l.tr_row(t, i) + 1] = delta;
+            }
+            if l.has_ctrl {
+                let r = l.ctrl_row(t);
+                self.b[r] = self.prob.control_radius.unwrap_or(0.0);
+                for i in 0..NU {
+                    self.b[r + 1 + i] = it.u[t - 1][i];
+                }
+            }
+            // Gradient of the objective.
+            for i in 0..NX {
+                self.q[l.col_x(t) + i] += c.ojac[(0, i)];
+            }
+            for i in 0..m {
+                self.q[l.col_p(t) + i] += c.ojac[(0, NX + i)];
+            }
+            for i in 0..NU {
+                self.q[l.col_u(t) + i] += c.ojac[(0, NX + m + i)];
+            }
+        }
+        for col in l.n_main..l.n {
+            self.b[l.slack_row(col)] = 0.0;
+            self.q[col] = self.penalty;
+        }
+        self.gaps = gaps;
+        if let Some(g) = &self.prob.goal {
+            let r = l.goal_row();
+            self.b[r] = g.planned_radius();
+            for i in 0..NX {
+                self.b[r + 1 + i] = it.x[l.k][i] - g.center[i];
+            }
+        }
+    }
+
+    pub(crate) fn assemble_a(&mut self) -> SparseColMat<usize, f64> {
+        let mut vals = std::mem::take(&mut self.a_vals);
+        vals.clear();
+        self.emit_a(&mut Emit::Values(&mut vals));
+        let a = SparseColMat::new_from_argsort(self.a_sym.clone(), &self.a_ord, &vals)
+            .expect("A values");
+        self.a_vals = vals;
+        a
+    }
+
+    pub(super) fn assemble_p(&mut self, windows: &[DMatrix<f64>]) -> SparseColMat<usize, f64> {
+        let mut vals = std::mem::take(&mut self.p_vals);
+        vals.clear();
+        self.emit_p(windows, &mut Emit::Values(&mut vals));
+        let p = SparseColMat::new_from_argsort(self.p_sym.clone(), &self.p_ord, &vals)
+            .expect("P values");
+        self.p_vals = vals;
+        p
+    }
+
+    /// Assembles and solves the subproblem at the current iterate, with or
+    /// without the convexifying augmentation (raising the shift `mu` until
+    /// the Riccati sweep succeeds).
+    pub(super) fn subproblem(
+        &mut self,
+        windows: &[DMatrix<f64>],
+        a: &SparseColMat<usize, f64>,
+        augs: &[Aug],
+        backend: &mut dyn ConicBackend,
+    ) -> Result<crate::qp::QpSolution, Status> {
+        let te = Instant::now();
+        let mut aw = std::mem::take(&mut self.aug_windows);
+        aw.resize_with(windows.len(), || DMatrix::zeros(0, 0));
+        for (d, w) in aw.iter_mut().zip(windows) {
+            if d.shape() == w.shape() {
+                d.copy_from(w);
+            } else {
+                *d = w.clone();
+            }
+        }
+        let mut windows = aw;
+        let aug = self.apply_augmentation(augs, &mut windows);
+        let mut qcorr = vec![0.0; self.lay.n];
+        let mut sweep = std::mem::take(&mut self.sweep);
+        self.prepare_sweep(&windows, &mut sweep);
+        loop {
+            let mut gains = std::mem::take(&mut self.gains);
+            let ok = self.convexify(self.mu, &mut qcorr, &mut gains, &mut sweep);
+            self.gains = gains;
+            if ok {
+                break;
+            }
+            if self.mu >= 1e10 {
+                // Typically multipliers grown without bound while the
+                // iterate is stuck infeasible.
+                return Err(Status::SubproblemFailed(
+                    "the reduced Hessian is not positive definite for any regularisation up to 1e10 (multipliers have grown without bound)".into(),
+                ));
+            }
+            // Tenfold while infeasible (robust from the guess); twofold once
+            // feasible, so that the shift stays near the least the sweep
+            // needs: a shift several times too large damps every step like
+            // a proximal term and made the feasible phase crawl (paper-car
+            // K = 20, 80, 320: 38, 34, 37 iterations with tenfold, 31, 26,
+            // 27 with twofold; 620 against 510 over 17 cases of K and eps).
+            let growth = if self.meas.primal_inf <= self.set.tol_primal {
+                MU_GROWTH_FEASIBLE
+            } else {
+                MU_GROWTH
+            };
+            self.mu = (self.mu * growth).max(1e-6);
+        }
+        let p = self.assemble_p(&sweep.blocks);
+        self.sweep = sweep;
+        self.aug_windows = windows;
+        let qqp: Vec<f64> = (0..self.lay.n)
+            .map(|i| self.q[i] + qcorr[i] + aug[i])
+            .collect();
+        self.timings.evaluation += te.elapsed().as_secs_f64();
+        let tq = Instant::now();
+        let qp = ConicQp {
+            p: p.as_ref(),
+            q: &qqp,
+            a: a.as_ref(),
+            b: &self.b,
+            cones: &self.lay.cones,
+        };
+        let sol = backend.solve(&qp);
+        self.timings.subproblem += tq.elapsed().as_secs_f64();
+        Ok(sol)
+    }
+}

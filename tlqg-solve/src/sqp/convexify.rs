@@ -1,0 +1,388 @@
+//! The structure-preserving convexification: a backward Riccati sweep in
+//! the augmented state `(x, P)` that turns the stage windows of the exact
+//! Lagrangian Hessian into positive semidefinite blocks (with the shift
+//! `mu` on the controls where needed) and feedback gains.
+
+use super::state::Sqp;
+use crate::problem::StageConstraints;
+use nalgebra::{DMatrix, SMatrix, SVector};
+use tlqg_model::sym::sym_len;
+use tlqg_model::{Cost, Dynamics, Observation};
+
+/// The convexification sweep's result and buffers (see [`Sqp::convexify`]),
+/// kept across sweeps so that a sweep allocates nothing.
+#[derive(Default)]
+pub(crate) struct Sweep {
+    /// Per stage, the positive semidefinite block over
+    /// `(x_{t-1}, P_{t-1}, u_{t-1})` of the last sweep (all of them only
+    /// when it succeeded; a failed sweep leaves the stages it did not
+    /// reach as they were).
+    pub(crate) blocks: Vec<DMatrix<f64>>,
+    /// The cost-to-go Hessian `V` (`ns x ns`, column-major).
+    pub(super) v: Vec<f64>,
+    /// What [`Sqp::prepare_sweep`] computes per stage.
+    pub(super) prep: SweepStages,
+    /// The per-stage work buffers.
+    pub(super) work: SweepWork,
+}
+
+/// The stages' `mu`-independent parts of the sweep, stage after stage,
+/// each matrix column-major.
+#[derive(Default)]
+pub(super) struct SweepStages {
+    /// The linearised augmented dynamics `F` (`ns x nz` per stage; the
+    /// first `NX` rows of its `P` columns are zero) and offsets `cbar`.
+    pub(super) f: Vec<f64>,
+    pub(super) cbar: Vec<f64>,
+    /// The window's `s` block `W22`, symmetrised (`ns x ns`).
+    pub(super) w22: Vec<f64>,
+    /// `Q0 = W11 + W12 F + F^T W21` (`nz x nz`) and `lin0 = W12 cbar`.
+    pub(super) q0: Vec<f64>,
+    pub(super) lin0: Vec<f64>,
+}
+
+/// [`Sweep`]'s per-stage work buffers (column-major).
+#[derive(Default)]
+pub(super) struct SweepWork {
+    /// `W12`, symmetrised (`nz x ns`), and `W12 F` (`nz x nz`), for
+    /// [`Sqp::prepare_sweep`].
+    pub(super) w12: Vec<f64>,
+    pub(super) s: Vec<f64>,
+    /// `M = W22 + V` (`ns x ns`).
+    pub(super) m: Vec<f64>,
+    /// `M F` (`ns x nz`).
+    pub(super) mf: Vec<f64>,
+    /// `M cbar`.
+    pub(super) mc: Vec<f64>,
+    /// The stage's `Q` (`nz x nz`).
+    pub(super) q: Vec<f64>,
+    /// The stage's linear term.
+    pub(super) lin: Vec<f64>,
+}
+
+impl Sweep {
+    /// Sizes the buffers for `k` stages, `ns` augmented states and `nz =
+    /// ns + NU` stage variables (a no-op when they already are).
+    pub(super) fn fit(&mut self, k: usize, ns: usize, nz: usize) {
+        if self.blocks.len() == k && self.v.len() == ns * ns && self.prep.lin0.len() == k * nz {
+            return;
+        }
+        *self = Self {
+            blocks: vec![DMatrix::zeros(nz, nz); k],
+            v: vec![0.0; ns * ns],
+            prep: SweepStages {
+                f: vec![0.0; k * ns * nz],
+                cbar: vec![0.0; k * ns],
+                w22: vec![0.0; k * ns * ns],
+                q0: vec![0.0; k * nz * nz],
+                lin0: vec![0.0; k * nz],
+            },
+            work: SweepWork {
+                w12: vec![0.0; nz * ns],
+                s: vec![0.0; nz * nz],
+                m: vec![0.0; ns * ns],
+                mf: vec![0.0; ns * nz],
+                mc: vec![0.0; ns],
+                q: vec![0.0; nz * nz],
+                lin: vec![0.0; nz],
+            },
+        };
+    }
+}
+
+impl<M, S, C, G, const NX: usize, const NU: usize> Sqp<'_, M, S, C, G, NX, NU>
+where
+    M: Dynamics<NX, NU>,
+    S: Observation<NX>,
+    C: Cost<NX, NU>,
+    G: StageConstraints<NX, NU>,
+{
+    /// The part of the convexification sweep (see [`Sqp::convexify`]) that
+    /// does not depend on the shift `mu`, once per subproblem: per stage
+    /// the linearised augmented dynamics `s_t = F z + cbar` (`z =
+    /// (x_{t-1}, P_{t-1}, u_{t-1})`), the window's blocks symmetrised, `Q0
+    /// = W11 + W12 F + F^T W21` and `lin0 = W12 cbar`.
+    pub(crate) fn prepare_sweep(&self, windows: &[DMatrix<f64>], sweep: &mut Sweep) {
+        let l = &self.lay;
+        // (A constant once monomorphised, so the small loops below are
+        // unrolled and vectorised for their fixed lengths.)
+        let m = sym_len(NX);
+        debug_assert_eq!(m, l.m);
+        let ns = NX + m;
+        let nz = ns + NU;
+        sweep.fit(l.k, ns, nz);
+        let Sweep { prep, work: ws, .. } = sweep;
+        for t in 1..=l.k {
+            let sj = &self.stages[t - 1].sjac;
+            // F (column-major, `ns x nz`; its zero block, the first NX rows
+            // of the P columns, is never written) and cbar.
+            let f = &mut prep.f[(t - 1) * ns * nz..t * ns * nz];
+            for i in 0..NX {
+                for j in 0..NX {
+                    f[i + j * ns] = sj[(i, j)];
+                }
+                for j in 0..NU {
+                    f[i + (ns + j) * ns] = sj[(i, NX + j)];
+                }
+            }
+            let cbar = &mut prep.cbar[(t - 1) * ns..t * ns];
+            for i in 0..NX {
+                cbar[i] = self.b[l.dyn_row(t) + i];
+            }
+            for r in 0..m {
+                let row = NX + r;
+                let jxn = |i: usize| sj[(row, NX + NU + m + i)];
+                for j in 0..NX {
+                    let mut acc = sj[(row, j)];
+                    for i in 0..NX {
+                        acc += jxn(i) * sj[(i, j)];
+                    }
+                    f[row + j * ns] = acc;
+                }
+                for j in 0..m {
+                    f[row + (NX + j) * ns] = sj[(row, NX + NU + j)];
+                }
+                for j in 0..NU {
+                    let mut acc = sj[(row, NX + j)];
+                    for i in 0..NX {
+                        acc += jxn(i) * sj[(i, NX + j)];
+                    }
+                    f[row + (ns + j) * ns] = acc;
+                }
+                let mut acc = self.b[l.cov_row(t) + r];
+                for i in 0..NX {
+                    acc += jxn(i) * cbar[i];
+                }
+                cbar[row] = acc;
+            }
+            // The window's blocks over z (W11), z and s (W12) and s (W22),
+            // symmetrised.
+            let w = &windows[t - 1];
+            let w22 = &mut prep.w22[(t - 1) * ns * ns..t * ns * ns];
+            for j in 0..ns {
+                for i in 0..ns {
+                    w22[i + j * ns] = 0.5 * (w[(nz + i, nz + j)] + w[(nz + j, nz + i)]);
+                }
+            }
+            let w12 = &mut ws.w12;
+            for k in 0..ns {
+                for i in 0..nz {
+                    w12[i + k * nz] = 0.5 * (w[(i, nz + k)] + w[(nz + k, i)]);
+                }
+            }
+            // S = W12 F (`nz x nz`), then Q0 = W11 + S + S^T.
+            let s = &mut ws.s;
+            times_f(w12, nz, f, NX, ns, s);
+            let q0 = &mut prep.q0[(t - 1) * nz * nz..t * nz * nz];
+            for j in 0..nz {
+                for i in 0..=j {
+                    let v = 0.5 * (w[(i, j)] + w[(j, i)]) + s[i + j * nz] + s[j + i * nz];
+                    q0[i + j * nz] = v;
+                    q0[j + i * nz] = v;
+                }
+            }
+            cols_times(w12, nz, cbar, 0..ns, &mut prep.lin0[(t - 1) * nz..t * nz]);
+        }
+    }
+
+    /// Structure-preserving convexification (a backward Riccati sweep in the
+    /// augmented state `s = (x, P)`), on the stages [`Sqp::prepare_sweep`]
+    /// left in `sweep`: returns, per stage, a positive semidefinite
+    /// Hessian block over `(x_{t-1}, P_{t-1}, u_{t-1})` and a linear
+    /// correction, such that on the linearised dynamics the QP objective
+    /// equals the exact one plus `mu/2 |du|^2`. Fails when, with this
+    /// `mu`, a stage's reduced Hessian in the controls is not safely
+    /// positive definite (the caller raises `mu`).
+    pub(crate) fn convexify(
+        &self,
+        mu: f64,
+        qcorr: &mut [f64],
+        gains: &mut [DMatrix<f64>],
+        sweep_out: &mut Sweep,
+    ) -> bool {
+        let l = &self.lay;
+        // (A constant once monomorphised, as in `prepare_sweep`.)
+        let m = sym_len(NX);
+        debug_assert_eq!(m, l.m);
+        let ns = NX + m;
+        let nz = ns + NU;
+        debug_assert_eq!(sweep_out.prep.cbar.len(), l.k * ns, "prepare_sweep first");
+        // The buffers as locals for the sweep (as owned values the
+        // compiler keeps their shapes in registers), put back after it.
+        let Sweep {
+            mut blocks,
+            mut v,
+            prep,
+            work: mut ws,
+        } = std::mem::take(sweep_out);
+        v.fill(0.0);
+        qcorr.fill(0.0);
+        let ok = 'sweep: {
+            for t in (1..=l.k).rev() {
+                let f = &prep.f[(t - 1) * ns * nz..t * ns * nz];
+                let cbar = &prep.cbar[(t - 1) * ns..t * ns];
+                let w22 = &prep.w22[(t - 1) * ns * ns..t * ns * ns];
+                // Q = Q0 + F^T M F and lin = lin0 + F^T M cbar with M = W22 + V.
+                let (mm, mf, mc, q, lin) = (
+                    &mut ws.m[..],
+                    &mut ws.mf[..],
+                    &mut ws.mc[..],
+                    &mut ws.q[..],
+                    &mut ws.lin[..],
+                );
+                for ((o, &a), &b) in mm.iter_mut().zip(w22).zip(&v[..]) {
+                    *o = a + b;
+                }
+                times_f(mm, ns, f, NX, ns, mf);
+                cols_times(mm, ns, cbar, 0..ns, mc);
+                // Q's upper triangle (dot products of F's and MF's
+                // columns), mirrored.
+                let q0 = &prep.q0[(t - 1) * nz * nz..t * nz * nz];
+                for j in 0..nz {
+                    let mfj = &mf[j * ns..(j + 1) * ns];
+                    for i in 0..=j {
+                        let qv = q0[i + j * nz] + f_col_dot(f, i, NX, ns, mfj);
+                        q[i + j * nz] = qv;
+                        q[j + i * nz] = qv;
+                    }
+                }
+                let lin0 = &prep.lin0[(t - 1) * nz..t * nz];
+                for (i, (o, &a)) in lin.iter_mut().zip(lin0).enumerate() {
+                    *o = a + f_col_dot(f, i, NX, ns, mc);
+                }
+                let qa = |i: usize, j: usize| q[i + j * nz];
+                // The reduced Hessian in the controls must be safely positive definite.
+                let quu = SMatrix::<f64, NU, NU>::from_fn(|i, j| {
+                    qa(ns + i, ns + j) + if i == j { mu } else { 0.0 }
+                });
+                // Smallest eigenvalue above the margin: Quu - margin I has a
+                // Cholesky factor.
+                if !quu.iter().all(|v| v.is_finite()) {
+                    break 'sweep false;
+                }
+                let margin = 1e-8 * quu.amax().max(1e-8);
+                if (quu - SMatrix::<f64, NU, NU>::identity() * margin)
+                    .cholesky()
+                    .is_none()
+                {
+                    break 'sweep false;
+                }
+                let Some(chol) = quu.cholesky() else {
+                    break 'sweep false;
+                };
+                // K = Quu^-1 Qus, column by column.
+                let kg = &mut gains[t - 1];
+                for j in 0..ns {
+                    let col = chol.solve(&SVector::<f64, NU>::from_fn(|i, _| qa(ns + i, j)));
+                    for i in 0..NU {
+                        kg[(i, j)] = col[i];
+                    }
+                }
+                // V_{t-1} = Qss - Qus^T K (symmetrised) and the stage's block.
+                let blk = &mut blocks[t - 1];
+                for j in 0..ns {
+                    for i in 0..=j {
+                        let mut top = 0.0;
+                        let mut top_t = 0.0;
+                        for r in 0..NU {
+                            top += qa(ns + r, i) * kg[(r, j)];
+                            top_t += qa(ns + r, j) * kg[(r, i)];
+                        }
+                        let tsym = 0.5 * (top + top_t);
+                        let vs = qa(i, j) - tsym;
+                        v[i + j * ns] = vs;
+                        v[j + i * ns] = vs;
+                        blk[(i, j)] = tsym;
+                        blk[(j, i)] = tsym;
+                    }
+                    for r in 0..NU {
+                        blk[(j, ns + r)] = qa(ns + r, j);
+                        blk[(ns + r, j)] = qa(ns + r, j);
+                    }
+                }
+                for j in 0..NU {
+                    for i in 0..NU {
+                        blk[(ns + i, ns + j)] = quu[(i, j)];
+                    }
+                }
+                // Linear correction on this stage's variables.
+                if t == 1 {
+                    for i in 0..NU {
+                        qcorr[l.col_u(1) + i] += lin[ns + i];
+                    }
+                } else {
+                    for a in 0..nz {
+                        qcorr[l.col_x(t - 1) + a] += lin[a];
+                    }
+                }
+                if !v.iter().all(|x| x.is_finite()) {
+                    break 'sweep false;
+                }
+            }
+            true
+        };
+        *sweep_out = Sweep {
+            blocks,
+            v,
+            prep,
+            work: ws,
+        };
+        ok
+    }
+}
+
+/// The rows of column `j` of the sweep's `F` that can be nonzero: all but
+/// the first `nx` for a `P` column (the dynamics do not depend on `P`).
+pub(super) fn f_rows(j: usize, nx: usize, ns: usize) -> std::ops::Range<usize> {
+    if (nx..ns).contains(&j) { nx..ns } else { 0..ns }
+}
+
+/// Column `i` of the sweep's `F` (`ns` rows, its zero block skipped; see
+/// [`f_rows`]) dotted with `v`, summed in ascending rows.
+#[inline(always)]
+pub(super) fn f_col_dot(f: &[f64], i: usize, nx: usize, ns: usize, v: &[f64]) -> f64 {
+    let r = f_rows(i, nx, ns);
+    f[r.start + i * ns..(i + 1) * ns]
+        .iter()
+        .zip(&v[r])
+        .map(|(a, b)| a * b)
+        .sum()
+}
+
+/// `out = X F` for the sweep's `F` (`ns x nz`, `nz = out.len() / rows`,
+/// its zero block skipped; see [`f_rows`]) and `X` (`rows x ns`), all
+/// column-major: column by column, each a sum over `X`'s columns in
+/// ascending order. (Inlined, so that constant dimensions stay constant.)
+#[inline(always)]
+pub(super) fn times_f(x: &[f64], rows: usize, f: &[f64], nx: usize, ns: usize, out: &mut [f64]) {
+    let nz = out.len() / rows;
+    for j in 0..nz {
+        cols_times(
+            x,
+            rows,
+            &f[j * ns..(j + 1) * ns],
+            f_rows(j, nx, ns),
+            &mut out[j * rows..(j + 1) * rows],
+        );
+    }
+}
+
+/// `out = sum_{k in ks} X[:, k] c[k]` for a column-major `X` of `rows`
+/// rows, summed in ascending `k` (the columns of `X` outside `ks` are
+/// skipped, as `c` is zero there).
+#[inline(always)]
+pub(super) fn cols_times(
+    x: &[f64],
+    rows: usize,
+    c: &[f64],
+    ks: std::ops::Range<usize>,
+    out: &mut [f64],
+) {
+    out.fill(0.0);
+    for k in ks {
+        let ck = c[k];
+        for (o, &xik) in out.iter_mut().zip(&x[k * rows..(k + 1) * rows]) {
+            *o += xik * ck;
+        }
+    }
+}
