@@ -39,7 +39,8 @@ fn main() {
         for &k in &ks {
             let problem = paper_car::problem(e, k).expect("valid paper-car");
             let mut backend = IpmBackend::default();
-            let plan = solve_observed(&problem, &settings, &mut (), &mut backend).expect("solve runs");
+            let plan =
+                solve_observed(&problem, &settings, &mut (), &mut backend).expect("solve runs");
             println!(
                 "eps={e} K={k} status={:?} iterations={} attempts={} total_iterations={} J={:?} \
                  controls={:016x} ipm={:?} ipm_iterations={} active_set={:?} cold_retries={}",

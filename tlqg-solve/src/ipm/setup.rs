@@ -190,13 +190,92 @@ impl Setup {
         if qp.cones.iter().map(Cone::dim).sum::<usize>() != rows {
             return None;
         }
-        // Rows: equalities, then the non-negative rows (one-row blocks,
-        // all first), then the second-order blocks.
+        let split = RowSplit::new(qp.cones)?;
+        let (ne, ni) = (split.eq_row.len(), split.in_row.len());
+        let (eq, ineq) = split.row_copies(qp.a);
+        let bc = BlockColumns::new(&split.blocks, &ineq);
+        let nk = n + ne;
+        let pairs = reduced_pairs(qp.p, &eq, &bc)?;
+        let p_full = p_rows(qp.p);
+        let perm_inv = amd_order(nk, &pairs)?;
+        let pos = Positions::new(nk, &pairs, &perm_inv, qp.p, &eq, &bc);
+        let ldl = Ldl::new(nk, &pos.k_colptr, &pos.k_rowidx);
+        // Pivot signs in elimination order: positive for the primal
+        // unknowns, negative for the equality multipliers.
+        let mut signs = vec![1i8; nk];
+        for &pi in &perm_inv[n..] {
+            signs[pi] = -1;
+        }
+        let blocks = split.blocks;
+        let mut om_ptr = vec![0usize];
+        for (bi, b) in blocks.iter().enumerate() {
+            om_ptr.push(om_ptr[bi] + b.dim * b.dim);
+        }
+        let mut gd_ptr = vec![0usize];
+        for (bi, b) in blocks.iter().enumerate() {
+            let nc = bc.ptr[bi + 1] - bc.ptr[bi];
+            gd_ptr.push(gd_ptr[bi] + b.dim * nc);
+        }
+        let w = Work::new(n, ne, ni, nk, &blocks, &bc.ptr, &om_ptr);
+        let active_work = active::ActiveWork::new(n, ne, ni, blocks.len());
+        let nkv = pos.k_rowidx.len();
+        Some(Self {
+            p_pattern: pattern(qp.p),
+            a_pattern: pattern(qp.a),
+            cones: qp.cones.to_vec(),
+            n,
+            ne,
+            ni,
+            no: split.no,
+            eq_row: split.eq_row,
+            in_row: split.in_row,
+            eq: Rows::new(eq.ptr, eq.col, eq.src, n),
+            ineq: Rows::new(ineq.ptr, ineq.col, ineq.src, n),
+            p_full,
+            blocks,
+            bc_ptr: bc.ptr,
+            g_loc: bc.g_loc,
+            bp_ptr: pos.bp_ptr,
+            bp: pos.bp,
+            bp_distinct: pos.bp_distinct,
+            kv: vec![0.0; nkv],
+            kv_base: vec![0.0; nkv],
+            base_finite: true,
+            gdense: vec![0.0; gd_ptr[gd_ptr.len() - 1]],
+            gd_ptr,
+            om_ptr,
+            p_pos: pos.p_pos,
+            e_pos: pos.e_pos,
+            diag_pos: pos.diag_pos,
+            ldl,
+            perm_inv,
+            signs,
+            a: active_work,
+            w,
+        })
+    }
+}
+
+/// The subproblem's rows sorted for the reduced system: the equalities,
+/// then the non-negative rows (one-row blocks, all first), then the
+/// second-order blocks.
+struct RowSplit {
+    /// Original row of each equality and each inequality row.
+    eq_row: Vec<usize>,
+    in_row: Vec<usize>,
+    blocks: Vec<Block>,
+    /// The number of non-negative rows (the first blocks).
+    no: usize,
+}
+
+impl RowSplit {
+    /// `None` for an empty second-order cone.
+    fn new(cones: &[Cone]) -> Option<Self> {
         let mut eq_row = Vec::new();
         let mut in_row = Vec::new();
         let mut blocks = Vec::new();
         let mut r = 0;
-        for c in qp.cones {
+        for c in cones {
             match *c {
                 Cone::Zero(d) => eq_row.extend(r..r + d),
                 Cone::Nonneg(d) => {
@@ -215,7 +294,7 @@ impl Setup {
         }
         let no = in_row.len();
         let mut r = 0;
-        for c in qp.cones {
+        for c in cones {
             if let Cone::SecondOrder(d) = *c {
                 blocks.push(Block {
                     start: in_row.len(),
@@ -225,136 +304,246 @@ impl Setup {
             }
             r += c.dim();
         }
-        let (ne, ni) = (eq_row.len(), in_row.len());
-        // Row-wise copies of A's pattern.
-        let mut kind = vec![(false, 0usize); rows];
-        for (i, &row) in eq_row.iter().enumerate() {
+        Some(Self {
+            eq_row,
+            in_row,
+            blocks,
+            no,
+        })
+    }
+
+    /// Row-wise copies of `A`'s pattern: the equality rows and the cone
+    /// rows, in this split's order.
+    fn row_copies(&self, a: SparseColMatRef<'_, usize, f64>) -> (RowCopy, RowCopy) {
+        let (ne, ni) = (self.eq_row.len(), self.in_row.len());
+        let mut kind = vec![(false, 0usize); a.nrows()];
+        for (i, &row) in self.eq_row.iter().enumerate() {
             kind[row] = (true, i);
         }
-        for (i, &row) in in_row.iter().enumerate() {
+        for (i, &row) in self.in_row.iter().enumerate() {
             kind[row] = (false, i);
         }
-        let asym = qp.a.symbolic();
+        let asym = a.symbolic();
         let (acp, ari) = (asym.col_ptr(), asym.row_idx());
         let e_ptr = starts(ne, ari.iter().filter(|&&r| kind[r].0).map(|&r| kind[r].1));
         let g_ptr = starts(ni, ari.iter().filter(|&&r| !kind[r].0).map(|&r| kind[r].1));
-        let mut e_col = vec![0; e_ptr[ne]];
-        let mut e_src = vec![0; e_ptr[ne]];
-        let mut g_col = vec![0; g_ptr[ni]];
-        let mut g_src = vec![0; g_ptr[ni]];
-        let (mut e_next, mut g_next) = (e_ptr.clone(), g_ptr.clone());
-        for j in 0..n {
+        let mut eq = RowCopy::new(e_ptr);
+        let mut g = RowCopy::new(g_ptr);
+        let (mut e_next, mut g_next) = (eq.ptr.clone(), g.ptr.clone());
+        for j in 0..a.ncols() {
             for k in acp[j]..acp[j + 1] {
-                let (eq, i) = kind[ari[k]];
-                if eq {
-                    e_col[e_next[i]] = j;
-                    e_src[e_next[i]] = k;
-                    e_next[i] += 1;
+                let (is_eq, i) = kind[ari[k]];
+                let (rc, next) = if is_eq {
+                    (&mut eq, &mut e_next)
                 } else {
-                    g_col[g_next[i]] = j;
-                    g_src[g_next[i]] = k;
-                    g_next[i] += 1;
-                }
+                    (&mut g, &mut g_next)
+                };
+                rc.col[next[i]] = j;
+                rc.src[next[i]] = k;
+                next[i] += 1;
             }
         }
-        // Block columns.
-        let mut bc_ptr = vec![0];
+        (eq, g)
+    }
+}
+
+/// Some rows of `A`'s pattern, row-wise: each row's entries
+/// (`ptr[r]..ptr[r + 1]`), their columns and their indices into `A`'s
+/// values.
+struct RowCopy {
+    ptr: Vec<usize>,
+    col: Vec<usize>,
+    src: Vec<usize>,
+}
+
+impl RowCopy {
+    fn new(ptr: Vec<usize>) -> Self {
+        let nnz = ptr[ptr.len() - 1];
+        Self {
+            ptr,
+            col: vec![0; nnz],
+            src: vec![0; nnz],
+        }
+    }
+
+    /// The columns of row `r`.
+    fn row(&self, r: usize) -> &[usize] {
+        &self.col[self.ptr[r]..self.ptr[r + 1]]
+    }
+}
+
+/// Each cone block's distinct columns (`cols[ptr[b]..ptr[b + 1]]`,
+/// ascending) and the local column of each of its `G` entries (`g_loc`,
+/// parallel to the cone rows' columns).
+struct BlockColumns {
+    ptr: Vec<usize>,
+    cols: Vec<usize>,
+    g_loc: Vec<usize>,
+}
+
+impl BlockColumns {
+    fn new(blocks: &[Block], g: &RowCopy) -> Self {
+        let mut ptr = vec![0];
         let mut bc = Vec::new();
-        let mut g_loc = vec![0; g_col.len()];
-        for b in &blocks {
-            let lo = g_ptr[b.start];
-            let hi = g_ptr[b.start + b.dim];
-            let mut cols: Vec<usize> = g_col[lo..hi].to_vec();
+        let mut g_loc = vec![0; g.col.len()];
+        for b in blocks {
+            let lo = g.ptr[b.start];
+            let hi = g.ptr[b.start + b.dim];
+            let mut cols: Vec<usize> = g.col[lo..hi].to_vec();
             cols.sort_unstable();
             cols.dedup();
             for k in lo..hi {
-                g_loc[k] = cols.binary_search(&g_col[k]).expect("own column");
+                g_loc[k] = cols.binary_search(&g.col[k]).expect("own column");
             }
             bc.extend_from_slice(&cols);
-            bc_ptr.push(bc.len());
+            ptr.push(bc.len());
         }
-        // The reduced matrix pattern, upper triangle.
-        let nk = n + ne;
-        let mut pairs: Vec<(usize, usize)> = (0..nk).map(|i| (i, i)).collect();
-        let psym = qp.p.symbolic();
-        let (pcp, pri) = (psym.col_ptr(), psym.row_idx());
-        for j in 0..n {
-            for &i in &pri[pcp[j]..pcp[j + 1]] {
-                if i > j {
-                    return None;
-                }
-                pairs.push((i, j));
+        Self {
+            ptr,
+            cols: bc,
+            g_loc,
+        }
+    }
+
+    /// The distinct columns of block `bi`.
+    fn of(&self, bi: usize) -> &[usize] {
+        &self.cols[self.ptr[bi]..self.ptr[bi + 1]]
+    }
+
+    /// The upper pairs of block `bi`'s columns, row-major.
+    fn pairs(&self, bi: usize) -> impl Iterator<Item = (usize, usize)> + '_ {
+        let cols = self.of(bi);
+        cols.iter()
+            .enumerate()
+            .flat_map(move |(a, &ca)| cols[a..].iter().map(move |&cb| (ca, cb)))
+    }
+}
+
+/// The reduced matrix's pattern, upper triangle, as `(row, col)` pairs
+/// (repeats allowed): the diagonal, `P`, `A_e^T` and each cone block's
+/// columns with each other. `None` if `P` has a lower-triangle entry.
+fn reduced_pairs(
+    p: SparseColMatRef<'_, usize, f64>,
+    eq: &RowCopy,
+    bc: &BlockColumns,
+) -> Option<Vec<(usize, usize)>> {
+    let n = p.ncols();
+    let ne = eq.ptr.len() - 1;
+    let mut pairs: Vec<(usize, usize)> = (0..n + ne).map(|i| (i, i)).collect();
+    let psym = p.symbolic();
+    let (pcp, pri) = (psym.col_ptr(), psym.row_idx());
+    for j in 0..n {
+        for &i in &pri[pcp[j]..pcp[j + 1]] {
+            if i > j {
+                return None;
+            }
+            pairs.push((i, j));
+        }
+    }
+    for e in 0..ne {
+        for &j in eq.row(e) {
+            pairs.push((j, n + e));
+        }
+    }
+    for bi in 0..bc.ptr.len() - 1 {
+        pairs.extend(bc.pairs(bi));
+    }
+    Some(pairs)
+}
+
+/// `P`'s entries by row, both triangles (from its upper triangle): per row
+/// the columns ascending, each entry's index into `P`'s values (bucketed
+/// by row, then each row sorted; entry `(i, j)` lies in row `i` and,
+/// mirrored, in row `j`).
+fn p_rows(p: SparseColMatRef<'_, usize, f64>) -> Rows {
+    let n = p.ncols();
+    let psym = p.symbolic();
+    let (pcp, pri) = (psym.col_ptr(), psym.row_idx());
+    let f_ptr = starts(
+        n,
+        (0..n).flat_map(|j| {
+            pri[pcp[j]..pcp[j + 1]]
+                .iter()
+                .flat_map(move |&i| [i, j].into_iter().take(if i == j { 1 } else { 2 }))
+        }),
+    );
+    let mut fill = f_ptr.clone();
+    let mut full = vec![(0usize, 0usize); f_ptr[n]];
+    for j in 0..n {
+        for k in pcp[j]..pcp[j + 1] {
+            let i = pri[k];
+            full[fill[i]] = (j, k);
+            fill[i] += 1;
+            if i != j {
+                full[fill[j]] = (i, k);
+                fill[j] += 1;
             }
         }
-        // P's entries by row, both triangles: (column, index in P's values)
-        // per row, in ascending columns (bucketed by row, then each row
-        // sorted).
-        // (Entry (i, j) lies in row i and, mirrored, in row j.)
-        let f_ptr = starts(
-            n,
-            (0..n).flat_map(|j| {
-                pri[pcp[j]..pcp[j + 1]]
-                    .iter()
-                    .flat_map(move |&i| [i, j].into_iter().take(if i == j { 1 } else { 2 }))
-            }),
-        );
-        let mut fill = f_ptr.clone();
-        let mut full = vec![(0usize, 0usize); f_ptr[n]];
-        for j in 0..n {
-            for k in pcp[j]..pcp[j + 1] {
-                let i = pri[k];
-                full[fill[i]] = (j, k);
-                fill[i] += 1;
-                if i != j {
-                    full[fill[j]] = (i, k);
-                    fill[j] += 1;
-                }
-            }
-        }
-        for i in 0..n {
-            full[f_ptr[i]..f_ptr[i + 1]].sort_unstable();
-        }
-        let p_full = Rows::new(
-            f_ptr,
-            full.iter().map(|e| e.0).collect(),
-            full.iter().map(|e| e.1).collect(),
-            n,
-        );
-        for e in 0..ne {
-            for &j in &e_col[e_ptr[e]..e_ptr[e + 1]] {
-                pairs.push((j, n + e));
-            }
-        }
-        for bi in 0..blocks.len() {
-            let cols = &bc[bc_ptr[bi]..bc_ptr[bi + 1]];
-            for (a, &ca) in cols.iter().enumerate() {
-                for &cb in &cols[a..] {
-                    pairs.push((ca, cb));
-                }
-            }
-        }
-        // Fill-reducing order (AMD, by faer), once; the reduced matrix is
-        // then stored and factored in that order.
-        let (k_colptr0, k_rowidx0) = upper_csc(nk, &pairs);
-        let ksym = SymbolicSparseColMatRef::new_checked(nk, nk, &k_colptr0, None, &k_rowidx0);
-        // (The ordering alone, as `factorize_symbolic_cholesky` computes
-        // it with `SymmetricOrdering::Amd` and default parameters, without
-        // that function's symbolic factor: the factor here is `Ldl`'s.)
-        let mut perm = vec![0usize; nk];
-        let mut perm_inv = vec![0usize; nk];
-        let mut mem = MemBuffer::try_new(amd::order_maybe_unsorted_scratch::<usize>(
-            nk,
-            k_rowidx0.len(),
-        ))
-        .ok()?;
-        amd::order_maybe_unsorted(
-            &mut perm,
-            &mut perm_inv,
-            ksym,
-            amd::Control::default(),
-            MemStack::new(&mut mem),
-        )
-        .ok()?;
+    }
+    for i in 0..n {
+        full[f_ptr[i]..f_ptr[i + 1]].sort_unstable();
+    }
+    Rows::new(
+        f_ptr,
+        full.iter().map(|e| e.0).collect(),
+        full.iter().map(|e| e.1).collect(),
+        n,
+    )
+}
+
+/// The fill-reducing order (AMD, by faer) of the `nk x nk` pattern of
+/// `pairs`, as `perm_inv` (`perm_inv[i]` is the position of unknown `i`).
+fn amd_order(nk: usize, pairs: &[(usize, usize)]) -> Option<Vec<usize>> {
+    let (k_colptr0, k_rowidx0) = upper_csc(nk, pairs);
+    let ksym = SymbolicSparseColMatRef::new_checked(nk, nk, &k_colptr0, None, &k_rowidx0);
+    // (The ordering alone, as `factorize_symbolic_cholesky` computes
+    // it with `SymmetricOrdering::Amd` and default parameters, without
+    // that function's symbolic factor: the factor here is `Ldl`'s.)
+    let mut perm = vec![0usize; nk];
+    let mut perm_inv = vec![0usize; nk];
+    let mut mem = MemBuffer::try_new(amd::order_maybe_unsorted_scratch::<usize>(
+        nk,
+        k_rowidx0.len(),
+    ))
+    .ok()?;
+    amd::order_maybe_unsorted(
+        &mut perm,
+        &mut perm_inv,
+        ksym,
+        amd::Control::default(),
+        MemStack::new(&mut mem),
+    )
+    .ok()?;
+    Some(perm_inv)
+}
+
+/// The reduced matrix stored in the elimination order (upper triangle,
+/// CSC), and where each of its parts goes in its values.
+struct Positions {
+    k_colptr: Vec<usize>,
+    k_rowidx: Vec<usize>,
+    /// Per entry of `P`, of `A_e` (row-wise), and per diagonal entry.
+    p_pos: Vec<usize>,
+    e_pos: Vec<usize>,
+    diag_pos: Vec<usize>,
+    /// Per cone block (`bp_ptr`), the position of each upper pair of its
+    /// columns, and those positions without repeats.
+    bp_ptr: Vec<usize>,
+    bp: Vec<usize>,
+    bp_distinct: Vec<usize>,
+}
+
+impl Positions {
+    fn new(
+        nk: usize,
+        pairs: &[(usize, usize)],
+        perm_inv: &[usize],
+        p: SparseColMatRef<'_, usize, f64>,
+        eq: &RowCopy,
+        bc: &BlockColumns,
+    ) -> Self {
+        let n = p.ncols();
+        let ne = eq.ptr.len() - 1;
         let permuted: Vec<(usize, usize)> = pairs
             .iter()
             .map(|&(i, j)| {
@@ -371,48 +560,62 @@ impl Setup {
                 .binary_search(&i)
                 .expect("entry in the pattern")
         };
+        let psym = p.symbolic();
+        let (pcp, pri) = (psym.col_ptr(), psym.row_idx());
         let mut p_pos = Vec::with_capacity(pri.len());
         for j in 0..n {
             for &i in &pri[pcp[j]..pcp[j + 1]] {
                 p_pos.push(pos(i, j));
             }
         }
-        let mut e_pos = Vec::with_capacity(e_col.len());
+        let mut e_pos = Vec::with_capacity(eq.col.len());
         for e in 0..ne {
-            for &j in &e_col[e_ptr[e]..e_ptr[e + 1]] {
+            for &j in eq.row(e) {
                 e_pos.push(pos(j, n + e));
             }
         }
         let diag_pos: Vec<usize> = (0..nk).map(|i| pos(i, i)).collect();
         let mut bp_ptr = vec![0];
         let mut bp = Vec::new();
-        for bi in 0..blocks.len() {
-            let cols = &bc[bc_ptr[bi]..bc_ptr[bi + 1]];
-            for (a, &ca) in cols.iter().enumerate() {
-                for &cb in &cols[a..] {
-                    bp.push(pos(ca, cb));
-                }
-            }
+        for bi in 0..bc.ptr.len() - 1 {
+            bp.extend(bc.pairs(bi).map(|(ca, cb)| pos(ca, cb)));
             bp_ptr.push(bp.len());
         }
         let mut bp_distinct = bp.clone();
         bp_distinct.sort_unstable();
         bp_distinct.dedup();
-        let ldl = Ldl::new(nk, &k_colptr, &k_rowidx);
-        let mut signs = vec![1i8; nk];
-        for &pi in &perm_inv[n..] {
-            signs[pi] = -1;
+        Self {
+            k_colptr,
+            k_rowidx,
+            p_pos,
+            e_pos,
+            diag_pos,
+            bp_ptr,
+            bp,
+            bp_distinct,
         }
+    }
+}
+
+impl Work {
+    /// The vectors for `n` unknowns, `ne` equality and `ni` cone rows, `nk =
+    /// n + ne`, the cone `blocks`, their column pointers and `Omega`
+    /// pointers.
+    fn new(
+        n: usize,
+        ne: usize,
+        ni: usize,
+        nk: usize,
+        blocks: &[Block],
+        bc_ptr: &[usize],
+        om_ptr: &[usize],
+    ) -> Self {
         let maxb = blocks.iter().map(|b| b.dim).max().unwrap_or(0);
-        let mut om_ptr = vec![0usize];
-        for (bi, b) in blocks.iter().enumerate() {
-            om_ptr.push(om_ptr[bi] + b.dim * b.dim);
-        }
         let maxc = (0..blocks.len())
             .map(|bi| bc_ptr[bi + 1] - bc_ptr[bi])
             .max()
             .unwrap_or(0);
-        let w = Work {
+        Self {
             h: vec![0.0; ni],
             be: vec![0.0; ne],
             x: vec![0.0; n],
@@ -451,47 +654,7 @@ impl Setup {
             solved: false,
             ref_tol: 0.0,
             active: None,
-        };
-        let active_work = active::ActiveWork::new(n, ne, ni, blocks.len());
-        let mut gd_ptr = vec![0usize];
-        for (bi, b) in blocks.iter().enumerate() {
-            let nc = bc_ptr[bi + 1] - bc_ptr[bi];
-            gd_ptr.push(gd_ptr[bi] + b.dim * nc);
         }
-        Some(Self {
-            p_pattern: pattern(qp.p),
-            a_pattern: pattern(qp.a),
-            cones: qp.cones.to_vec(),
-            n,
-            ne,
-            ni,
-            no,
-            eq_row,
-            in_row,
-            eq: Rows::new(e_ptr, e_col, e_src, n),
-            ineq: Rows::new(g_ptr, g_col, g_src, n),
-            p_full,
-            blocks,
-            bc_ptr,
-            g_loc,
-            bp_ptr,
-            bp,
-            bp_distinct,
-            kv: vec![0.0; k_rowidx.len()],
-            kv_base: vec![0.0; k_rowidx.len()],
-            base_finite: true,
-            gdense: vec![0.0; gd_ptr[gd_ptr.len() - 1]],
-            gd_ptr,
-            om_ptr,
-            p_pos,
-            e_pos,
-            diag_pos,
-            ldl,
-            perm_inv,
-            signs,
-            a: active_work,
-            w,
-        })
     }
 }
 

@@ -68,8 +68,16 @@ where
         self.p_ord = ord;
     }
 
-    /// Emits the constraint matrix in its fixed order.
+    /// Emits the constraint matrix in its fixed order: the equality rows,
+    /// then the inequality and cone rows.
     pub(super) fn emit_a(&self, e: &mut Emit<'_>) {
+        self.emit_equalities(e);
+        self.emit_inequalities(e);
+    }
+
+    /// The dynamics and covariance rows, stage by stage: `x_t - f = 0`
+    /// and `vech P_t - Phi = 0`, linearised.
+    fn emit_equalities(&self, e: &mut Emit<'_>) {
         let l = &self.lay;
         let m = l.m;
         for t in 1..=l.k {
@@ -106,6 +114,14 @@ where
                 e.push(r, l.col_p(t) + i, 1.0);
             }
         }
+    }
+
+    /// The keep-out and user rows with their slacks, the slack bounds, the
+    /// state and control bounds, the trust-region rows, the goal cone and
+    /// the control cones.
+    fn emit_inequalities(&self, e: &mut Emit<'_>) {
+        let l = &self.lay;
+        let m = l.m;
         for t in 1..=l.k {
             let oj = &self.stages[t - 1].ojac;
             for j in 0..l.nk {

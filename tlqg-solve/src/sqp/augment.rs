@@ -10,6 +10,9 @@ use tlqg_model::{Cost, Dynamics, Observation};
 
 /// Bound on the curvature scale of the activity-preserving augmentation.
 const RHO_CAP: f64 = 1e4;
+/// A constraint within this of binding (in its own unit, or relative for
+/// the balls) counts as binding.
+const NEAR: f64 = 1e-2;
 
 /// A convexifying term added to a subproblem (see `Sqp::augment`). Its
 /// entries are `(column, window index in stage t's window, value)`.
@@ -58,15 +61,8 @@ where
     /// so only the cone's dual moves). Active: a positive multiplier and
     /// (nearly) binding at the iterate.
     pub(crate) fn augmentation(&self, windows: &[DMatrix<f64>]) -> Vec<Aug> {
-        let l = &self.lay;
-        let m = l.m;
         let mut augs = Vec::new();
-        let xo = NX + m + NU; // window offset of x_t
-        let uo = NX + m; // window offset of u_{t-1}
-        let active = |z: f64| z > 1e-10 * self.penalty.max(1.0);
-        const NEAR: f64 = 1e-2;
-        for t in 1..=l.k {
-            let c = &self.stages[t - 1];
+        for t in 1..=self.lay.k {
             // Above the stage's curvature, but bounded: a weight of the
             // covariance Hessians' size (1e6 at eps = 0.01) makes the
             // subproblem so ill-conditioned that its multipliers no longer
@@ -78,92 +74,105 @@ where
             let mut rho = || {
                 *rho_cell.get_or_insert_with(|| 10.0 * (1.0 + windows[t - 1].amax()).min(RHO_CAP))
             };
-            for j in 0..l.nk {
-                let g = c.oval[1 + j];
-                if active(self.y[l.keep_row(t, j)]) && g >= -NEAR {
-                    let a = (0..NX)
-                        .map(|i| (l.col_x(t) + i, xo + i, c.ojac[(1 + j, i)]))
-                        .collect();
-                    augs.push(Aug::Row {
-                        row: l.keep_row(t, j),
-                        t,
-                        rho: rho(),
-                        g,
-                        a,
-                    });
-                }
+            self.row_augmentation(t, &mut rho, &mut augs);
+            self.control_ball_augmentation(t, &mut augs);
+        }
+        self.goal_augmentation(&mut augs);
+        augs.retain(|g| !self.skip_aug.contains(&g.row()));
+        augs
+    }
+
+    /// Whether a constraint with multiplier `z` counts as active.
+    fn is_active(&self, z: f64) -> bool {
+        z > 1e-10 * self.penalty.max(1.0)
+    }
+
+    /// Stage `t`'s square terms, in row order: the keep-out rows, the user
+    /// constraints, the state and the control bounds (`rho()` gives the
+    /// stage's weight).
+    fn row_augmentation(&self, t: usize, rho: &mut impl FnMut() -> f64, augs: &mut Vec<Aug>) {
+        let l = &self.lay;
+        let c = &self.stages[t - 1];
+        let xo = NX + l.m + NU; // window offset of x_t
+        let uo = NX + l.m; // window offset of u_{t-1}
+        let mut push = |row: usize, g: f64, a: &dyn Fn() -> Vec<(usize, usize, f64)>| {
+            if self.is_active(self.y[row]) && g >= -NEAR {
+                augs.push(Aug::Row {
+                    row,
+                    t,
+                    rho: rho(),
+                    g,
+                    a: a(),
+                });
             }
-            for i in 0..l.ng {
-                let r = 1 + l.nk + i;
-                let g = c.oval[r];
-                if active(self.y[l.user_row(t, i)]) && g >= -NEAR {
-                    // v = [x_t, P_t, u_{t-1}]; user constraints use x_t and u_{t-1}.
-                    let a = (0..NX)
-                        .map(|j| (l.col_x(t) + j, xo + j, c.ojac[(r, j)]))
-                        .chain((0..NU).map(|j| (l.col_u(t) + j, uo + j, c.ojac[(r, NX + m + j)])))
-                        .collect();
-                    augs.push(Aug::Row {
-                        row: l.user_row(t, i),
-                        t,
-                        rho: rho(),
-                        g,
-                        a,
-                    });
-                }
-            }
-            for (idx, &(i, upper, bound)) in l.bx.iter().enumerate() {
-                let (g, s) = if upper {
-                    (self.it.x[t][i] - bound, 1.0)
-                } else {
-                    (bound - self.it.x[t][i], -1.0)
-                };
-                if active(self.y[l.bx_row(t, idx)]) && g >= -NEAR {
-                    augs.push(Aug::Row {
-                        row: l.bx_row(t, idx),
-                        t,
-                        rho: rho(),
-                        g,
-                        a: vec![(l.col_x(t) + i, xo + i, s)],
-                    });
-                }
-            }
-            for (idx, &(i, upper, bound)) in l.bu.iter().enumerate() {
-                let u = self.it.u[t - 1][i];
-                let (g, s) = if upper {
-                    (u - bound, 1.0)
-                } else {
-                    (bound - u, -1.0)
-                };
-                if active(self.y[l.bu_row(t, idx)]) && g >= -NEAR {
-                    augs.push(Aug::Row {
-                        row: l.bu_row(t, idx),
-                        t,
-                        rho: rho(),
-                        g,
-                        a: vec![(l.col_u(t) + i, uo + i, s)],
-                    });
-                }
-            }
-            if let (true, Some(r)) = (l.has_ctrl, self.prob.control_radius) {
-                let z0 = self.y[l.ctrl_row(t)];
-                if active(z0) && self.it.u[t - 1].norm() >= r * (1.0 - NEAR) {
-                    let v = (0..NU)
-                        .map(|i| (l.col_u(t) + i, uo + i, self.it.u[t - 1][i]))
-                        .collect();
-                    augs.push(Aug::Ball {
-                        row: l.ctrl_row(t),
-                        t,
-                        kappa: 0.9 * z0 / r,
-                        radius: r,
-                        v,
-                    });
-                }
+        };
+        for j in 0..l.nk {
+            push(l.keep_row(t, j), c.oval[1 + j], &|| {
+                (0..NX)
+                    .map(|i| (l.col_x(t) + i, xo + i, c.ojac[(1 + j, i)]))
+                    .collect()
+            });
+        }
+        for i in 0..l.ng {
+            let r = 1 + l.nk + i;
+            // v = [x_t, P_t, u_{t-1}]; user constraints use x_t and u_{t-1}.
+            push(l.user_row(t, i), c.oval[r], &|| {
+                (0..NX)
+                    .map(|j| (l.col_x(t) + j, xo + j, c.ojac[(r, j)]))
+                    .chain((0..NU).map(|j| (l.col_u(t) + j, uo + j, c.ojac[(r, NX + l.m + j)])))
+                    .collect()
+            });
+        }
+        for (idx, &(i, upper, bound)) in l.bx.iter().enumerate() {
+            let (g, s) = if upper {
+                (self.it.x[t][i] - bound, 1.0)
+            } else {
+                (bound - self.it.x[t][i], -1.0)
+            };
+            push(l.bx_row(t, idx), g, &|| vec![(l.col_x(t) + i, xo + i, s)]);
+        }
+        for (idx, &(i, upper, bound)) in l.bu.iter().enumerate() {
+            let u = self.it.u[t - 1][i];
+            let (g, s) = if upper {
+                (u - bound, 1.0)
+            } else {
+                (bound - u, -1.0)
+            };
+            push(l.bu_row(t, idx), g, &|| vec![(l.col_u(t) + i, uo + i, s)]);
+        }
+    }
+
+    /// Stage `t`'s control ball, if active.
+    fn control_ball_augmentation(&self, t: usize, augs: &mut Vec<Aug>) {
+        let l = &self.lay;
+        let uo = NX + l.m;
+        if let (true, Some(r)) = (l.has_ctrl, self.prob.control_radius) {
+            let z0 = self.y[l.ctrl_row(t)];
+            if self.is_active(z0) && self.it.u[t - 1].norm() >= r * (1.0 - NEAR) {
+                let v = (0..NU)
+                    .map(|i| (l.col_u(t) + i, uo + i, self.it.u[t - 1][i]))
+                    .collect();
+                augs.push(Aug::Ball {
+                    row: l.ctrl_row(t),
+                    t,
+                    kappa: 0.9 * z0 / r,
+                    radius: r,
+                    v,
+                });
             }
         }
+    }
+
+    /// The goal ball, if active.
+    fn goal_augmentation(&self, augs: &mut Vec<Aug>) {
+        let l = &self.lay;
+        let xo = NX + l.m + NU;
         if let Some(g) = &self.prob.goal {
             let z0 = self.y[l.goal_row()];
             let k = l.k;
-            if active(z0) && (self.it.x[k] - g.center).norm() >= g.planned_radius() * (1.0 - NEAR) {
+            if self.is_active(z0)
+                && (self.it.x[k] - g.center).norm() >= g.planned_radius() * (1.0 - NEAR)
+            {
                 let v = (0..NX)
                     .map(|i| (l.col_x(k) + i, xo + i, self.it.x[k][i] - g.center[i]))
                     .collect();
@@ -176,8 +185,6 @@ where
                 });
             }
         }
-        augs.retain(|g| !self.skip_aug.contains(&g.row()));
-        augs
     }
 
     /// Adds the terms' curvature to the windows; returns their linear part.

@@ -5,7 +5,7 @@
 
 use super::state::Sqp;
 use crate::problem::StageConstraints;
-use nalgebra::{DMatrix, SMatrix, SVector};
+use nalgebra::{Cholesky, Const, DMatrix, SMatrix, SVector};
 use tlqg_model::sym::sym_len;
 use tlqg_model::{Cost, Dynamics, Observation};
 
@@ -106,82 +106,22 @@ where
         let l = &self.lay;
         // (A constant once monomorphised, so the small loops below are
         // unrolled and vectorised for their fixed lengths.)
-        let m = sym_len(NX);
-        debug_assert_eq!(m, l.m);
-        let ns = NX + m;
+        let ns = NX + sym_len(NX);
+        debug_assert_eq!(ns, NX + l.m);
         let nz = ns + NU;
         sweep.fit(l.k, ns, nz);
         let Sweep { prep, work: ws, .. } = sweep;
         for t in 1..=l.k {
-            let sj = &self.stages[t - 1].sjac;
-            // F (column-major, `ns x nz`; its zero block, the first NX rows
-            // of the P columns, is never written) and cbar.
             let f = &mut prep.f[(t - 1) * ns * nz..t * ns * nz];
-            for i in 0..NX {
-                for j in 0..NX {
-                    f[i + j * ns] = sj[(i, j)];
-                }
-                for j in 0..NU {
-                    f[i + (ns + j) * ns] = sj[(i, NX + j)];
-                }
-            }
             let cbar = &mut prep.cbar[(t - 1) * ns..t * ns];
-            for i in 0..NX {
-                cbar[i] = self.b[l.dyn_row(t) + i];
-            }
-            for r in 0..m {
-                let row = NX + r;
-                let jxn = |i: usize| sj[(row, NX + NU + m + i)];
-                for j in 0..NX {
-                    let mut acc = sj[(row, j)];
-                    for i in 0..NX {
-                        acc += jxn(i) * sj[(i, j)];
-                    }
-                    f[row + j * ns] = acc;
-                }
-                for j in 0..m {
-                    f[row + (NX + j) * ns] = sj[(row, NX + NU + j)];
-                }
-                for j in 0..NU {
-                    let mut acc = sj[(row, NX + j)];
-                    for i in 0..NX {
-                        acc += jxn(i) * sj[(i, NX + j)];
-                    }
-                    f[row + (ns + j) * ns] = acc;
-                }
-                let mut acc = self.b[l.cov_row(t) + r];
-                for i in 0..NX {
-                    acc += jxn(i) * cbar[i];
-                }
-                cbar[row] = acc;
-            }
-            // The window's blocks over z (W11), z and s (W12) and s (W22),
-            // symmetrised.
+            let b_dyn = &self.b[l.dyn_row(t)..l.dyn_row(t) + NX];
+            let b_cov = &self.b[l.cov_row(t)..l.cov_row(t) + l.m];
+            augmented_dynamics::<NX, NU>(&self.stages[t - 1].sjac, b_dyn, b_cov, f, cbar);
             let w = &windows[t - 1];
             let w22 = &mut prep.w22[(t - 1) * ns * ns..t * ns * ns];
-            for j in 0..ns {
-                for i in 0..ns {
-                    w22[i + j * ns] = 0.5 * (w[(nz + i, nz + j)] + w[(nz + j, nz + i)]);
-                }
-            }
-            let w12 = &mut ws.w12;
-            for k in 0..ns {
-                for i in 0..nz {
-                    w12[i + k * nz] = 0.5 * (w[(i, nz + k)] + w[(nz + k, i)]);
-                }
-            }
-            // S = W12 F (`nz x nz`), then Q0 = W11 + S + S^T.
-            let s = &mut ws.s;
-            times_f(w12, nz, f, NX, ns, s);
             let q0 = &mut prep.q0[(t - 1) * nz * nz..t * nz * nz];
-            for j in 0..nz {
-                for i in 0..=j {
-                    let v = 0.5 * (w[(i, j)] + w[(j, i)]) + s[i + j * nz] + s[j + i * nz];
-                    q0[i + j * nz] = v;
-                    q0[j + i * nz] = v;
-                }
-            }
-            cols_times(w12, nz, cbar, 0..ns, &mut prep.lin0[(t - 1) * nz..t * nz]);
+            let lin0 = &mut prep.lin0[(t - 1) * nz..t * nz];
+            window_terms::<NX, NU>(w, f, cbar, w22, q0, lin0, ws);
         }
     }
 
@@ -202,10 +142,8 @@ where
     ) -> bool {
         let l = &self.lay;
         // (A constant once monomorphised, as in `prepare_sweep`.)
-        let m = sym_len(NX);
-        debug_assert_eq!(m, l.m);
-        let ns = NX + m;
-        let nz = ns + NU;
+        let ns = NX + sym_len(NX);
+        debug_assert_eq!(ns, NX + l.m);
         debug_assert_eq!(sweep_out.prep.cbar.len(), l.k * ns, "prepare_sweep first");
         // The buffers as locals for the sweep (as owned values the
         // compiler keeps their shapes in registers), put back after it.
@@ -217,110 +155,36 @@ where
         } = std::mem::take(sweep_out);
         v.fill(0.0);
         qcorr.fill(0.0);
-        let ok = 'sweep: {
-            for t in (1..=l.k).rev() {
-                let f = &prep.f[(t - 1) * ns * nz..t * ns * nz];
-                let cbar = &prep.cbar[(t - 1) * ns..t * ns];
-                let w22 = &prep.w22[(t - 1) * ns * ns..t * ns * ns];
-                // Q = Q0 + F^T M F and lin = lin0 + F^T M cbar with M = W22 + V.
-                let (mm, mf, mc, q, lin) = (
-                    &mut ws.m[..],
-                    &mut ws.mf[..],
-                    &mut ws.mc[..],
-                    &mut ws.q[..],
-                    &mut ws.lin[..],
-                );
-                for ((o, &a), &b) in mm.iter_mut().zip(w22).zip(&v[..]) {
-                    *o = a + b;
+        let mut ok = true;
+        for t in (1..=l.k).rev() {
+            stage_quadratic::<NX, NU>(&prep, t, &v, &mut ws);
+            let Some((quu, chol)) = reduced_control_hessian::<NU>(&ws.q, ns, mu) else {
+                ok = false;
+                break;
+            };
+            stage_gains_and_block::<NX, NU>(
+                &ws.q,
+                &quu,
+                &chol,
+                &mut gains[t - 1],
+                &mut blocks[t - 1],
+                &mut v,
+            );
+            // Linear correction on this stage's variables.
+            if t == 1 {
+                for i in 0..NU {
+                    qcorr[l.col_u(1) + i] += ws.lin[ns + i];
                 }
-                times_f(mm, ns, f, NX, ns, mf);
-                cols_times(mm, ns, cbar, 0..ns, mc);
-                // Q's upper triangle (dot products of F's and MF's
-                // columns), mirrored.
-                let q0 = &prep.q0[(t - 1) * nz * nz..t * nz * nz];
-                for j in 0..nz {
-                    let mfj = &mf[j * ns..(j + 1) * ns];
-                    for i in 0..=j {
-                        let qv = q0[i + j * nz] + f_col_dot(f, i, NX, ns, mfj);
-                        q[i + j * nz] = qv;
-                        q[j + i * nz] = qv;
-                    }
-                }
-                let lin0 = &prep.lin0[(t - 1) * nz..t * nz];
-                for (i, (o, &a)) in lin.iter_mut().zip(lin0).enumerate() {
-                    *o = a + f_col_dot(f, i, NX, ns, mc);
-                }
-                let qa = |i: usize, j: usize| q[i + j * nz];
-                // The reduced Hessian in the controls must be safely positive definite.
-                let quu = SMatrix::<f64, NU, NU>::from_fn(|i, j| {
-                    qa(ns + i, ns + j) + if i == j { mu } else { 0.0 }
-                });
-                // Smallest eigenvalue above the margin: Quu - margin I has a
-                // Cholesky factor.
-                if !quu.iter().all(|v| v.is_finite()) {
-                    break 'sweep false;
-                }
-                let margin = 1e-8 * quu.amax().max(1e-8);
-                if (quu - SMatrix::<f64, NU, NU>::identity() * margin)
-                    .cholesky()
-                    .is_none()
-                {
-                    break 'sweep false;
-                }
-                let Some(chol) = quu.cholesky() else {
-                    break 'sweep false;
-                };
-                // K = Quu^-1 Qus, column by column.
-                let kg = &mut gains[t - 1];
-                for j in 0..ns {
-                    let col = chol.solve(&SVector::<f64, NU>::from_fn(|i, _| qa(ns + i, j)));
-                    for i in 0..NU {
-                        kg[(i, j)] = col[i];
-                    }
-                }
-                // V_{t-1} = Qss - Qus^T K (symmetrised) and the stage's block.
-                let blk = &mut blocks[t - 1];
-                for j in 0..ns {
-                    for i in 0..=j {
-                        let mut top = 0.0;
-                        let mut top_t = 0.0;
-                        for r in 0..NU {
-                            top += qa(ns + r, i) * kg[(r, j)];
-                            top_t += qa(ns + r, j) * kg[(r, i)];
-                        }
-                        let tsym = 0.5 * (top + top_t);
-                        let vs = qa(i, j) - tsym;
-                        v[i + j * ns] = vs;
-                        v[j + i * ns] = vs;
-                        blk[(i, j)] = tsym;
-                        blk[(j, i)] = tsym;
-                    }
-                    for r in 0..NU {
-                        blk[(j, ns + r)] = qa(ns + r, j);
-                        blk[(ns + r, j)] = qa(ns + r, j);
-                    }
-                }
-                for j in 0..NU {
-                    for i in 0..NU {
-                        blk[(ns + i, ns + j)] = quu[(i, j)];
-                    }
-                }
-                // Linear correction on this stage's variables.
-                if t == 1 {
-                    for i in 0..NU {
-                        qcorr[l.col_u(1) + i] += lin[ns + i];
-                    }
-                } else {
-                    for a in 0..nz {
-                        qcorr[l.col_x(t - 1) + a] += lin[a];
-                    }
-                }
-                if !v.iter().all(|x| x.is_finite()) {
-                    break 'sweep false;
+            } else {
+                for (a, lin) in ws.lin.iter().enumerate() {
+                    qcorr[l.col_x(t - 1) + a] += lin;
                 }
             }
-            true
-        };
+            if !v.iter().all(|x| x.is_finite()) {
+                ok = false;
+                break;
+            }
+        }
         *sweep_out = Sweep {
             blocks,
             v,
@@ -328,6 +192,215 @@ where
             work: ws,
         };
         ok
+    }
+}
+
+/// The linearised augmented dynamics `s_t = F z + cbar` of one stage (`z =
+/// (x_{t-1}, P_{t-1}, u_{t-1})`, `s = (x, P)`) from the stage Jacobian `sj`
+/// of the dynamics and the covariance step (whose `P_t` also depends on
+/// `x_t`, substituted) and the rows' right-hand sides `b_dyn`, `b_cov`:
+/// `F` column-major, `ns x nz` (its zero block, the first `NX` rows of the
+/// `P` columns, never written).
+#[inline(always)]
+fn augmented_dynamics<const NX: usize, const NU: usize>(
+    sj: &DMatrix<f64>,
+    b_dyn: &[f64],
+    b_cov: &[f64],
+    f: &mut [f64],
+    cbar: &mut [f64],
+) {
+    let m = sym_len(NX);
+    let ns = NX + m;
+    for i in 0..NX {
+        for j in 0..NX {
+            f[i + j * ns] = sj[(i, j)];
+        }
+        for j in 0..NU {
+            f[i + (ns + j) * ns] = sj[(i, NX + j)];
+        }
+    }
+    cbar[..NX].copy_from_slice(b_dyn);
+    for r in 0..m {
+        let row = NX + r;
+        let jxn = |i: usize| sj[(row, NX + NU + m + i)];
+        for j in 0..NX {
+            let mut acc = sj[(row, j)];
+            for i in 0..NX {
+                acc += jxn(i) * sj[(i, j)];
+            }
+            f[row + j * ns] = acc;
+        }
+        for j in 0..m {
+            f[row + (NX + j) * ns] = sj[(row, NX + NU + j)];
+        }
+        for j in 0..NU {
+            let mut acc = sj[(row, NX + j)];
+            for i in 0..NX {
+                acc += jxn(i) * sj[(i, NX + j)];
+            }
+            f[row + (ns + j) * ns] = acc;
+        }
+        let mut acc = b_cov[r];
+        for i in 0..NX {
+            acc += jxn(i) * cbar[i];
+        }
+        cbar[row] = acc;
+    }
+}
+
+/// The stage window `w`'s blocks over `z` (`W11`), `z` and `s` (`W12`) and
+/// `s` (`W22`), symmetrised, and the `mu`-independent part of the stage's
+/// quadratic: `w22`, `Q0 = W11 + W12 F + F^T W21` and `lin0 = W12 cbar`.
+#[inline(always)]
+fn window_terms<const NX: usize, const NU: usize>(
+    w: &DMatrix<f64>,
+    f: &[f64],
+    cbar: &[f64],
+    w22: &mut [f64],
+    q0: &mut [f64],
+    lin0: &mut [f64],
+    ws: &mut SweepWork,
+) {
+    let ns = NX + sym_len(NX);
+    let nz = ns + NU;
+    for j in 0..ns {
+        for i in 0..ns {
+            w22[i + j * ns] = 0.5 * (w[(nz + i, nz + j)] + w[(nz + j, nz + i)]);
+        }
+    }
+    let w12 = &mut ws.w12;
+    for k in 0..ns {
+        for i in 0..nz {
+            w12[i + k * nz] = 0.5 * (w[(i, nz + k)] + w[(nz + k, i)]);
+        }
+    }
+    // S = W12 F (`nz x nz`), then Q0 = W11 + S + S^T.
+    let s = &mut ws.s;
+    times_f(w12, nz, f, NX, ns, s);
+    for j in 0..nz {
+        for i in 0..=j {
+            let v = 0.5 * (w[(i, j)] + w[(j, i)]) + s[i + j * nz] + s[j + i * nz];
+            q0[i + j * nz] = v;
+            q0[j + i * nz] = v;
+        }
+    }
+    cols_times(w12, nz, cbar, 0..ns, lin0);
+}
+
+/// Stage `t`'s quadratic model over `z = (x_{t-1}, P_{t-1}, u_{t-1})` with
+/// the cost-to-go Hessian `v` of the stages after it: `Q = Q0 + F^T M F`
+/// and `lin = lin0 + F^T M cbar` with `M = W22 + V`, into `ws.q` (`nz x nz`,
+/// column-major) and `ws.lin`.
+#[inline(always)]
+fn stage_quadratic<const NX: usize, const NU: usize>(
+    prep: &SweepStages,
+    t: usize,
+    v: &[f64],
+    ws: &mut SweepWork,
+) {
+    let ns = NX + sym_len(NX);
+    let nz = ns + NU;
+    let f = &prep.f[(t - 1) * ns * nz..t * ns * nz];
+    let cbar = &prep.cbar[(t - 1) * ns..t * ns];
+    let w22 = &prep.w22[(t - 1) * ns * ns..t * ns * ns];
+    let (mm, mf, mc, q, lin) = (
+        &mut ws.m[..],
+        &mut ws.mf[..],
+        &mut ws.mc[..],
+        &mut ws.q[..],
+        &mut ws.lin[..],
+    );
+    for ((o, &a), &b) in mm.iter_mut().zip(w22).zip(v) {
+        *o = a + b;
+    }
+    times_f(mm, ns, f, NX, ns, mf);
+    cols_times(mm, ns, cbar, 0..ns, mc);
+    // Q's upper triangle (dot products of F's and MF's columns), mirrored.
+    let q0 = &prep.q0[(t - 1) * nz * nz..t * nz * nz];
+    for j in 0..nz {
+        let mfj = &mf[j * ns..(j + 1) * ns];
+        for i in 0..=j {
+            let qv = q0[i + j * nz] + f_col_dot(f, i, NX, ns, mfj);
+            q[i + j * nz] = qv;
+            q[j + i * nz] = qv;
+        }
+    }
+    let lin0 = &prep.lin0[(t - 1) * nz..t * nz];
+    for (i, (o, &a)) in lin.iter_mut().zip(lin0).enumerate() {
+        *o = a + f_col_dot(f, i, NX, ns, mc);
+    }
+}
+
+/// The reduced Hessian in the controls, `Q_uu + mu I` of the stage's `q`
+/// (`ns` augmented states, then the controls), and its Cholesky factor,
+/// if it is safely positive definite: finite, and its smallest eigenvalue
+/// above a margin (`Q_uu - margin I` has a Cholesky factor too).
+#[inline(always)]
+fn reduced_control_hessian<const NU: usize>(
+    q: &[f64],
+    ns: usize,
+    mu: f64,
+) -> Option<(SMatrix<f64, NU, NU>, Cholesky<f64, Const<NU>>)> {
+    let nz = ns + NU;
+    let quu = SMatrix::<f64, NU, NU>::from_fn(|i, j| {
+        q[ns + i + (ns + j) * nz] + if i == j { mu } else { 0.0 }
+    });
+    if !quu.iter().all(|v| v.is_finite()) {
+        return None;
+    }
+    let margin = 1e-8 * quu.amax().max(1e-8);
+    (quu - SMatrix::<f64, NU, NU>::identity() * margin).cholesky()?;
+    let chol = quu.cholesky()?;
+    Some((quu, chol))
+}
+
+/// The stage's feedback gains `K = Quu^-1 Qus` into `kg`, its positive
+/// semidefinite block over `z` into `blk`, and the cost-to-go Hessian
+/// `V = Qss - Qus^T K` (symmetrised) for the stage before into `v`.
+#[inline(always)]
+fn stage_gains_and_block<const NX: usize, const NU: usize>(
+    q: &[f64],
+    quu: &SMatrix<f64, NU, NU>,
+    chol: &Cholesky<f64, Const<NU>>,
+    kg: &mut DMatrix<f64>,
+    blk: &mut DMatrix<f64>,
+    v: &mut [f64],
+) {
+    let ns = NX + sym_len(NX);
+    let nz = ns + NU;
+    let qa = |i: usize, j: usize| q[i + j * nz];
+    // K = Quu^-1 Qus, column by column.
+    for j in 0..ns {
+        let col = chol.solve(&SVector::<f64, NU>::from_fn(|i, _| qa(ns + i, j)));
+        for i in 0..NU {
+            kg[(i, j)] = col[i];
+        }
+    }
+    // V_{t-1} = Qss - Qus^T K (symmetrised) and the stage's block.
+    for j in 0..ns {
+        for i in 0..=j {
+            let mut top = 0.0;
+            let mut top_t = 0.0;
+            for r in 0..NU {
+                top += qa(ns + r, i) * kg[(r, j)];
+                top_t += qa(ns + r, j) * kg[(r, i)];
+            }
+            let tsym = 0.5 * (top + top_t);
+            let vs = qa(i, j) - tsym;
+            v[i + j * ns] = vs;
+            v[j + i * ns] = vs;
+            blk[(i, j)] = tsym;
+            blk[(j, i)] = tsym;
+        }
+        for r in 0..NU {
+            blk[(j, ns + r)] = qa(ns + r, j);
+            blk[(ns + r, j)] = qa(ns + r, j);
+        }
+    }
+    for j in 0..NU {
+        for i in 0..NU {
+            blk[(ns + i, ns + j)] = quu[(i, j)];
+        }
     }
 }
 

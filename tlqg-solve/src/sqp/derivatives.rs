@@ -127,14 +127,12 @@ where
     /// Exact second derivatives of the Lagrangian, one window
     /// `[x_{t-1}, P_{t-1}, u_{t-1}, x_t, P_t]` per stage.
     pub(crate) fn eval_hessians(&mut self) -> Result<Vec<DMatrix<f64>>, Status> {
-        let prob = self.prob;
         let l = self.lay.clone();
         let nwin = l.nwin();
         let exact = self.set.hessian == HessianMode::Exact;
         // (The buffers of the previous iteration's windows, when returned.)
         let mut windows = std::mem::take(&mut self.windows);
         windows.resize_with(l.k, || DMatrix::zeros(nwin, nwin));
-        let (wm, vm, dm) = (&self.win_maps.w, &self.win_maps.v, &self.win_maps.d);
         let mut wd = [0.0; NX];
         let mut wc = vec![0.0; l.m];
         let mut wts = vec![0.0; 1 + l.nk + l.ng];
@@ -143,71 +141,109 @@ where
             // in registers.)
             let mut hw = std::mem::take(&mut windows[t - 1]);
             hw.as_mut_slice().fill(0.0);
-            let c = &mut self.stages[t - 1];
             if exact {
-                // Dynamics: -lambda_dyn . f over (x_{t-1}, u_{t-1}), second-order forward.
-                for (i, v) in wd.iter_mut().enumerate() {
-                    *v = -self.y[l.dyn_row(t) + i];
-                }
-                hessian_weighted(
-                    &DynamicsFn::<M, NX, NU>(prob.model.dynamics()),
-                    &c.w[..NX + NU],
-                    &wd,
-                    &mut c.dval,
-                    &mut c.djac,
-                    &mut c.dhess,
-                    &mut self.hws,
-                );
-                // Covariance: -lambda_cov . Phi over w, forward over reverse,
-                // with the model's derivatives taken by `eval_first` here.
-                for (i, v) in wc.iter_mut().enumerate() {
-                    *v = -self.y[l.cov_row(t) + i];
-                }
-                debug_assert_eq!(self.taylors[t - 1].point(), &c.w[..]);
-                prob.model.covariance_step_hessian_at(
-                    &self.taylors[t - 1],
-                    &wc,
-                    &mut c.cgrad,
-                    &mut c.shess,
-                    &mut self.jws,
-                );
-                if c.shess
-                    .as_slice()
-                    .iter()
-                    .chain(c.dhess.as_slice())
-                    .any(|v| !v.is_finite())
-                {
-                    return Err(non_finite("Hessian of the dynamics or covariance step", t));
-                }
-                // (x_{t-1}, u_{t-1}) lead the stage vector `w`.
-                scatter_add(c.dhess.as_slice(), dm, c.shess.as_mut_slice(), l.nw());
-                scatter_add(c.shess.as_slice(), wm, hw.as_mut_slice(), nwin);
+                self.equality_hessian(t, &mut wd, &mut wc, &mut hw)?;
             }
-            wts.fill(0.0);
-            wts[0] = 1.0;
-            if exact {
-                for j in 0..l.nk {
-                    wts[1 + j] = self.y[l.keep_row(t, j)];
-                }
-                for i in 0..l.ng {
-                    wts[1 + l.nk + i] = self.y[l.user_row(t, i)];
-                }
-            }
-            hessian_weighted(
-                &ObjFn { p: prob, t },
-                &c.v,
-                &wts,
-                &mut c.oval,
-                &mut c.ojac,
-                &mut c.ohess,
-                &mut self.hws,
-            );
-            if c.ohess.as_slice().iter().any(|v| !v.is_finite()) {
-                return Err(non_finite("Hessian of the cost or constraints", t));
-            }
-            scatter_add(c.ohess.as_slice(), vm, hw.as_mut_slice(), nwin);
+            self.objective_hessian(t, exact, &mut wts, &mut hw)?;
             windows[t - 1] = hw;
         }
         Ok(windows)
+    }
+
+    /// Adds stage `t`'s curvature of the dynamics and covariance rows,
+    /// `-lambda_dyn . f - lambda_cov . Phi`, to its window `hw` (`wd`, `wc`:
+    /// the multipliers' buffers).
+    fn equality_hessian(
+        &mut self,
+        t: usize,
+        wd: &mut [f64; NX],
+        wc: &mut [f64],
+        hw: &mut DMatrix<f64>,
+    ) -> Result<(), Status> {
+        let prob = self.prob;
+        let l = &self.lay;
+        let c = &mut self.stages[t - 1];
+        // Dynamics: -lambda_dyn . f over (x_{t-1}, u_{t-1}), second-order forward.
+        for (i, v) in wd.iter_mut().enumerate() {
+            *v = -self.y[l.dyn_row(t) + i];
+        }
+        hessian_weighted(
+            &DynamicsFn::<M, NX, NU>(prob.model.dynamics()),
+            &c.w[..NX + NU],
+            &wd[..],
+            &mut c.dval,
+            &mut c.djac,
+            &mut c.dhess,
+            &mut self.hws,
+        );
+        // Covariance: -lambda_cov . Phi over w, forward over reverse,
+        // with the model's derivatives taken by `eval_first` here.
+        for (i, v) in wc.iter_mut().enumerate() {
+            *v = -self.y[l.cov_row(t) + i];
+        }
+        debug_assert_eq!(self.taylors[t - 1].point(), &c.w[..]);
+        prob.model.covariance_step_hessian_at(
+            &self.taylors[t - 1],
+            wc,
+            &mut c.cgrad,
+            &mut c.shess,
+            &mut self.jws,
+        );
+        if c.shess
+            .as_slice()
+            .iter()
+            .chain(c.dhess.as_slice())
+            .any(|v| !v.is_finite())
+        {
+            return Err(non_finite("Hessian of the dynamics or covariance step", t));
+        }
+        // (x_{t-1}, u_{t-1}) lead the stage vector `w`.
+        let (wm, dm) = (&self.win_maps.w, &self.win_maps.d);
+        scatter_add(c.dhess.as_slice(), dm, c.shess.as_mut_slice(), l.nw());
+        scatter_add(c.shess.as_slice(), wm, hw.as_mut_slice(), l.nwin());
+        Ok(())
+    }
+
+    /// Adds stage `t`'s curvature of the cost and, with `exact`, of the
+    /// keep-out and user constraints weighted by their multipliers, to its
+    /// window `hw` (`wts`: the weights' buffer).
+    fn objective_hessian(
+        &mut self,
+        t: usize,
+        exact: bool,
+        wts: &mut [f64],
+        hw: &mut DMatrix<f64>,
+    ) -> Result<(), Status> {
+        let l = &self.lay;
+        let c = &mut self.stages[t - 1];
+        wts.fill(0.0);
+        wts[0] = 1.0;
+        if exact {
+            for j in 0..l.nk {
+                wts[1 + j] = self.y[l.keep_row(t, j)];
+            }
+            for i in 0..l.ng {
+                wts[1 + l.nk + i] = self.y[l.user_row(t, i)];
+            }
+        }
+        hessian_weighted(
+            &ObjFn { p: self.prob, t },
+            &c.v,
+            wts,
+            &mut c.oval,
+            &mut c.ojac,
+            &mut c.ohess,
+            &mut self.hws,
+        );
+        if c.ohess.as_slice().iter().any(|v| !v.is_finite()) {
+            return Err(non_finite("Hessian of the cost or constraints", t));
+        }
+        scatter_add(
+            c.ohess.as_slice(),
+            &self.win_maps.v,
+            hw.as_mut_slice(),
+            l.nwin(),
+        );
+        Ok(())
     }
 }

@@ -124,117 +124,20 @@ where
     C: Cost<NX, NU>,
     G: StageConstraints<NX, NU>,
 {
+    /// The solver at the initial guess: the guess checked, the states (unless
+    /// given) and covariances rolled out, the per-stage storage allocated
+    /// once, the sparsity patterns fixed.
     pub(crate) fn new(
         prob: &'a Problem<M, S, C, G, NX, NU>,
         set: &'a Settings,
         guess: InitialGuess<'_, NX, NU>,
     ) -> Result<Self, SolveError> {
         let lay = Layout::new(prob);
-        let k = lay.k;
-        let (u, x_guess, y_guess) = match guess {
-            InitialGuess::Default => (vec![SVector::zeros(); k], None, None),
-            InitialGuess::Controls(c) => {
-                if c.len() != k {
-                    return Err(SolveError::Guess {
-                        what: "controls".into(),
-                        expected: k,
-                        got: c.len(),
-                    });
-                }
-                (c.to_vec(), None, None)
-            }
-            InitialGuess::States(xs) => {
-                if xs.len() != k + 1 {
-                    return Err(SolveError::Guess {
-                        what: "states".into(),
-                        expected: k + 1,
-                        got: xs.len(),
-                    });
-                }
-                for (t, xt) in xs.iter().enumerate() {
-                    for i in 0..NX {
-                        if !xt[i].is_finite() {
-                            return Err(SolveError::InitialGuess(ModelError::NonFinite {
-                                what: format!("initial state x[{t}][{i}]"),
-                                value: xt[i],
-                            }));
-                        }
-                    }
-                }
-                (vec![SVector::zeros(); k], Some(xs.to_vec()), None)
-            }
-            InitialGuess::Warm(plan) => {
-                if plan.controls.len() != k || plan.states.len() != k + 1 {
-                    return Err(SolveError::Guess {
-                        what: "controls".into(),
-                        expected: k,
-                        got: plan.controls.len(),
-                    });
-                }
-                (
-                    plan.controls.clone(),
-                    Some(plan.states.clone()),
-                    Some(plan.multipliers.clone()),
-                )
-            }
-        };
-        for (t, ut) in u.iter().enumerate() {
-            for i in 0..NU {
-                if !ut[i].is_finite() {
-                    return Err(SolveError::InitialGuess(ModelError::NonFinite {
-                        what: format!("initial control u[{t}][{i}]"),
-                        value: ut[i],
-                    }));
-                }
-            }
-        }
-        // States: rolled out from the controls unless warm-started.
-        let x = match x_guess {
-            Some(mut xs) => {
-                xs[0] = prob.start;
-                xs
-            }
-            None => {
-                let traj = prob
-                    .model
-                    .rollout(&prob.start, &u)
-                    .map_err(SolveError::InitialGuess)?;
-                traj.states
-            }
-        };
-        let p0 = *prob.model.initial_covariance();
-        let mut it = Iterate {
-            x,
-            u,
-            p: vec![p0; k + 1],
-            prior: vec![p0; k + 1],
-        };
-        rollout_cov(prob, &mut it).map_err(|(step, what)| {
-            SolveError::InitialGuess(ModelError::NonFiniteEvaluation {
-                what,
-                step,
-                value: f64::NAN,
-            })
-        })?;
-        let (nw, nv) = (lay.nw(), lay.nv());
-        let no = 1 + lay.nk + lay.ng;
-        let ns = NX + sym_len(NX);
-        let stages = (0..k)
-            .map(|_| StageCache {
-                dval: vec![0.0; NX],
-                djac: DMatrix::zeros(NX, NX + NU),
-                dhess: DMatrix::zeros(NX + NU, NX + NU),
-                cgrad: vec![0.0; nw],
-                sval: vec![0.0; ns],
-                sjac: DMatrix::zeros(ns, nw),
-                shess: DMatrix::zeros(nw, nw),
-                oval: vec![0.0; no],
-                ojac: DMatrix::zeros(no, nv),
-                ohess: DMatrix::zeros(nv, nv),
-                w: vec![0.0; nw],
-                v: vec![0.0; nv],
-            })
-            .collect();
+        let (u, x_guess, y_guess) = checked_guess(guess, lay.k)?;
+        let it = initial_iterate(prob, u, x_guess)?;
+        let stages = (0..lay.k).map(|_| StageCache::new(&lay, NX, NU)).collect();
+        let (a_sym, a_ord) = empty_pattern();
+        let (p_sym, p_ord) = empty_pattern();
         let mut s = Self {
             prob,
             set,
@@ -262,19 +165,10 @@ where
             skip_aug: Vec::new(),
             radius: set.trust_region_init,
             control_scale: control_scale(prob),
-
-            a_sym: SymbolicSparseColMat::try_new_from_indices(1, 1, &[])
-                .expect("empty")
-                .0,
-            a_ord: SymbolicSparseColMat::try_new_from_indices(1, 1, &[])
-                .expect("empty")
-                .1,
-            p_sym: SymbolicSparseColMat::try_new_from_indices(1, 1, &[])
-                .expect("empty")
-                .0,
-            p_ord: SymbolicSparseColMat::try_new_from_indices(1, 1, &[])
-                .expect("empty")
-                .1,
+            a_sym,
+            a_ord,
+            p_sym,
+            p_ord,
             a_vals: Vec::new(),
             p_vals: Vec::new(),
             q: vec![0.0; lay.n],
@@ -362,4 +256,147 @@ pub(super) fn control_scale<M, S, C, G, const NX: usize, const NU: usize>(
         }
     }
     s
+}
+
+/// The parts of an initial guess for horizon `k`, checked: the controls,
+/// the states (if given) and the multipliers (if warm).
+#[allow(clippy::type_complexity)]
+fn checked_guess<const NX: usize, const NU: usize>(
+    guess: InitialGuess<'_, NX, NU>,
+    k: usize,
+) -> Result<
+    (
+        Vec<SVector<f64, NU>>,
+        Option<Vec<SVector<f64, NX>>>,
+        Option<Multipliers<NX>>,
+    ),
+    SolveError,
+> {
+    let out = match guess {
+        InitialGuess::Default => (vec![SVector::zeros(); k], None, None),
+        InitialGuess::Controls(c) => {
+            if c.len() != k {
+                return Err(SolveError::Guess {
+                    what: "controls".into(),
+                    expected: k,
+                    got: c.len(),
+                });
+            }
+            (c.to_vec(), None, None)
+        }
+        InitialGuess::States(xs) => {
+            if xs.len() != k + 1 {
+                return Err(SolveError::Guess {
+                    what: "states".into(),
+                    expected: k + 1,
+                    got: xs.len(),
+                });
+            }
+            for (t, xt) in xs.iter().enumerate() {
+                finite_guess("initial state x", t, xt.as_slice())?;
+            }
+            (vec![SVector::zeros(); k], Some(xs.to_vec()), None)
+        }
+        InitialGuess::Warm(plan) => {
+            if plan.controls.len() != k || plan.states.len() != k + 1 {
+                return Err(SolveError::Guess {
+                    what: "controls".into(),
+                    expected: k,
+                    got: plan.controls.len(),
+                });
+            }
+            (
+                plan.controls.clone(),
+                Some(plan.states.clone()),
+                Some(plan.multipliers.clone()),
+            )
+        }
+    };
+    for (t, ut) in out.0.iter().enumerate() {
+        finite_guess("initial control u", t, ut.as_slice())?;
+    }
+    Ok(out)
+}
+
+/// An error naming the first non-finite entry of `v`, the guess's `what`
+/// at step `t` (as `what[t][i]`).
+fn finite_guess(what: &str, t: usize, v: &[f64]) -> Result<(), SolveError> {
+    match v.iter().position(|x| !x.is_finite()) {
+        Some(i) => Err(SolveError::InitialGuess(ModelError::NonFinite {
+            what: format!("{what}[{t}][{i}]"),
+            value: v[i],
+        })),
+        None => Ok(()),
+    }
+}
+
+/// The iterate of the controls `u`: the states `x_guess` (their first
+/// replaced by the start) or, without them, rolled out from the start;
+/// the covariances rolled out from the states and controls.
+fn initial_iterate<M, S, C, G, const NX: usize, const NU: usize>(
+    prob: &Problem<M, S, C, G, NX, NU>,
+    u: Vec<SVector<f64, NU>>,
+    x_guess: Option<Vec<SVector<f64, NX>>>,
+) -> Result<Iterate<NX, NU>, SolveError>
+where
+    M: Dynamics<NX, NU>,
+    S: Observation<NX>,
+{
+    let k = u.len();
+    let x = match x_guess {
+        Some(mut xs) => {
+            xs[0] = prob.start;
+            xs
+        }
+        None => {
+            let traj = prob
+                .model
+                .rollout(&prob.start, &u)
+                .map_err(SolveError::InitialGuess)?;
+            traj.states
+        }
+    };
+    let p0 = *prob.model.initial_covariance();
+    let mut it = Iterate {
+        x,
+        u,
+        p: vec![p0; k + 1],
+        prior: vec![p0; k + 1],
+    };
+    rollout_cov(prob, &mut it).map_err(|(step, what)| {
+        SolveError::InitialGuess(ModelError::NonFiniteEvaluation {
+            what,
+            step,
+            value: f64::NAN,
+        })
+    })?;
+    Ok(it)
+}
+
+/// A placeholder pattern until [`Sqp::build_patterns`] fixes the real one.
+fn empty_pattern() -> (SymbolicSparseColMat<usize>, faer::sparse::Argsort<usize>) {
+    SymbolicSparseColMat::try_new_from_indices(1, 1, &[]).expect("a 1 x 1 pattern without entries")
+}
+
+impl StageCache {
+    /// The buffers of one stage of `lay` (`nx` states, `nu` controls).
+    fn new(lay: &Layout, nx: usize, nu: usize) -> Self {
+        let (nw, nv) = (lay.nw(), lay.nv());
+        let no = 1 + lay.nk + lay.ng;
+        let ns = nx + sym_len(nx);
+        Self {
+            dval: vec![0.0; nx],
+            djac: DMatrix::zeros(nx, nx + nu),
+            dhess: DMatrix::zeros(nx + nu, nx + nu),
+            cgrad: vec![0.0; nw],
+            sval: vec![0.0; ns],
+            sjac: DMatrix::zeros(ns, nw),
+            shess: DMatrix::zeros(nw, nw),
+            oval: vec![0.0; no],
+            ojac: DMatrix::zeros(no, nv),
+            ohess: DMatrix::zeros(nv, nv),
+            w: vec![0.0; nw],
+            v: vec![0.0; nv],
+        }
+    }
 }
