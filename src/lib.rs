@@ -10,7 +10,10 @@
 //! * [`model`]: dynamics, sensors, costs, belief propagation;
 //! * [`solve`]: the trajectory optimiser and the policy.
 //!
-//! The paper's scenario is [`paper_car`].
+//! The paper's scenario is [`paper_car`]; scenario files are read by
+//! [`scenario::parse`]; the `tlqg` binary (`src/main.rs`) is the command
+//! line on top: `ad` -> `model` -> `solve` -> CLI, each knowing only the
+//! ones before it.
 #![forbid(unsafe_code)]
 #![warn(missing_docs)]
 

@@ -1,5 +1,15 @@
 //! # tlqg-ad: exact derivatives for T-LQG models
 //!
+//! **Where it sits:** the first of the chain `tlqg-ad` -> [`tlqg-model`]
+//! -> [`tlqg-solve`] -> the `tlqg` command line. It knows nothing of
+//! robots: it differentiates any function written over [`Scalar`], and the
+//! crates after it build every Jacobian and Hessian the planner needs from
+//! it. The main entry points are [`jacobian`], [`hessian_weighted`],
+//! [`jacobian_taylor`] and the checker [`check_jacobian`].
+//!
+//! [`tlqg-model`]: https://docs.rs/tlqg-model
+//! [`tlqg-solve`]: https://docs.rs/tlqg-solve
+//!
 //! Users write a model function once, generic over the scalar type
 //! `D: `[`Scalar`] (any [`num_dual::DualNum`] with `Primitive = f64`), and
 //! this crate evaluates it on dual numbers to get exact derivatives:

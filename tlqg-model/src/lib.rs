@@ -1,5 +1,14 @@
 //! # tlqg-model: models, sensors, costs and belief propagation
 //!
+//! **Where it sits:** [`tlqg_ad`] -> `tlqg-model` -> `tlqg-solve` -> the
+//! `tlqg` command line. Users implement [`Dynamics`], [`Observation`] and
+//! [`Cost`] (or take the built-in [`Unicycle`], [`Bicycle`], [`Point`],
+//! [`DoubleIntegrator`], [`RangeBearing`], [`PositionSensor`],
+//! [`CostSum`]); [`BeliefModel`] combines a model, a sensor and the
+//! [`Noise`] into the nominal belief recursion and its exact derivatives,
+//! which `tlqg-solve` optimises; [`check`] compares every derivative with
+//! finite differences.
+//!
 //! A robot is described by
 //!
 //! ```text

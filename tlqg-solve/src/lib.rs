@@ -1,5 +1,13 @@
 //! # tlqg-solve: the T-LQG trajectory optimiser and its LQR policy
 //!
+//! **Where it sits:** [`tlqg_ad`] -> [`tlqg_model`] -> `tlqg-solve` -> the
+//! `tlqg` command line. It takes a [`Problem`] (a
+//! [`BeliefModel`](tlqg_model::BeliefModel), a [`Cost`](tlqg_model::Cost),
+//! the goal, control limits and keep-out zones), returns a [`Plan`] from
+//! [`solve`] with its [`Status`], wraps the [`Policy`] around it and
+//! executes it with the [`Ekf`] ([`simulate`], [`monte_carlo`]). How the
+//! solver works is in `docs/solver.md` of the repository.
+//!
 //! Problem 2 of the paper (problem.md): over the controls `u_0..u_{K-1}`,
 //! nominal states `x_1..x_K` and posterior covariances `P+_1..P+_K`,
 //!

@@ -13,7 +13,7 @@ use nalgebra::{SMatrix, SVector};
 use std::time::Instant;
 use tlqg_model::{Cost, Dynamics, Observation};
 
-/// [`solve`] (the default guess, then the detour retries, then the
+/// [`solve`](super::solve) (the default guess, then the detour retries, then the
 /// open-loop round) reporting to `observer`, with the conic subproblems
 /// solved by `backend`.
 pub fn solve_observed<M, S, C, G, const NX: usize, const NU: usize>(
