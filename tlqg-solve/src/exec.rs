@@ -281,29 +281,7 @@ where
     G: StageConstraints<NX, NU> + Clone,
 {
     let k = problem.horizon();
-    if plan.controls.len() != k || plan.states.len() != k + 1 || plan.covariances.len() != k + 1 {
-        return Err(ExecError::Dimension {
-            what: "plan controls".into(),
-            expected: k,
-            got: plan.controls.len(),
-        });
-    }
-    if policy.horizon() != k {
-        return Err(ExecError::Dimension {
-            what: "policy gains".into(),
-            expected: k,
-            got: policy.horizon(),
-        });
-    }
-    if let Some(r) = &settings.replan
-        && !(r.mahalanobis.is_finite() && r.mahalanobis > 0.0)
-    {
-        return Err(ExecError::Invalid {
-            what: "replan threshold".into(),
-            value: r.mahalanobis.to_string(),
-            requirement: "positive and finite".into(),
-        });
-    }
+    check_run_inputs(k, plan, policy, settings)?;
     let model = problem.model();
     let ekf = Ekf::new(model);
     let sensor = model.sensor();
@@ -373,30 +351,32 @@ where
             run.keep_out_steps.push(t + 1);
         }
         // Replan when the belief strays from the nominal plan.
-        if let Some(rule) = &settings.replan {
-            let tl = t + 1 - offset;
-            if t + 1 < k && run.replans.len() + run.replan_failures.len() < rule.max_replans {
-                let dev = belief.mean - cur_plan.states[tl];
-                let d2 = cur_plan.covariances[tl]
-                    .cholesky()
-                    .map(|c| dev.dot(&c.solve(&dev)))
-                    .unwrap_or(f64::INFINITY);
-                if d2 > rule.mahalanobis * rule.mahalanobis {
-                    let weights = (&cur_policy.w_x, &cur_policy.w_u);
-                    // A replan that cannot be built (the estimate inside a
-                    // keep-out zone, say) or does not converge leaves the
-                    // current plan in force; the run records why.
-                    match replan(problem, &cur_plan, tl, &belief, rule, weights, t + 1) {
-                        Ok((np, npol)) if np.status.is_converged() => {
-                            cur_plan = np;
-                            cur_policy = npol;
-                            offset = t + 1;
-                            run.replans.push(t + 1);
-                        }
-                        Ok((np, _)) => run.replan_failures.push((t + 1, np.status.to_string())),
-                        Err(e) => run.replan_failures.push((t + 1, e.to_string())),
-                    }
+        if let Some(rule) = &settings.replan
+            && t + 1 < k
+            && run.replans.len() + run.replan_failures.len() < rule.max_replans
+            && strays(&belief, &cur_plan, t + 1 - offset, rule.mahalanobis)
+        {
+            let weights = (&cur_policy.w_x, &cur_policy.w_u);
+            // A replan that cannot be built (the estimate inside a
+            // keep-out zone, say) or does not converge leaves the
+            // current plan in force; the run records why.
+            match replan(
+                problem,
+                &cur_plan,
+                t + 1 - offset,
+                &belief,
+                rule,
+                weights,
+                t + 1,
+            ) {
+                Ok((np, npol)) if np.status.is_converged() => {
+                    cur_plan = np;
+                    cur_policy = npol;
+                    offset = t + 1;
+                    run.replans.push(t + 1);
                 }
+                Ok((np, _)) => run.replan_failures.push((t + 1, np.status.to_string())),
+                Err(e) => run.replan_failures.push((t + 1, e.to_string())),
             }
         }
     }
@@ -407,6 +387,57 @@ where
     }
     run.rms_error = (err2 / (k + 1) as f64).sqrt();
     Ok(run)
+}
+
+/// The inputs of a closed-loop run over horizon `k`, checked: the plan's
+/// and the policy's lengths and the replanning threshold.
+fn check_run_inputs<const NX: usize, const NU: usize>(
+    k: usize,
+    plan: &Plan<NX, NU>,
+    policy: &Policy<NX, NU>,
+    settings: &SimSettings<NX>,
+) -> Result<(), ExecError> {
+    if plan.controls.len() != k || plan.states.len() != k + 1 || plan.covariances.len() != k + 1 {
+        return Err(ExecError::Dimension {
+            what: "plan controls".into(),
+            expected: k,
+            got: plan.controls.len(),
+        });
+    }
+    if policy.horizon() != k {
+        return Err(ExecError::Dimension {
+            what: "policy gains".into(),
+            expected: k,
+            got: policy.horizon(),
+        });
+    }
+    if let Some(r) = &settings.replan
+        && !(r.mahalanobis.is_finite() && r.mahalanobis > 0.0)
+    {
+        return Err(ExecError::Invalid {
+            what: "replan threshold".into(),
+            value: r.mahalanobis.to_string(),
+            requirement: "positive and finite".into(),
+        });
+    }
+    Ok(())
+}
+
+/// Whether the belief's mean lies farther than `threshold` from the
+/// plan's state at step `tl`, in the Mahalanobis metric of the plan's
+/// covariance there.
+fn strays<const NX: usize, const NU: usize>(
+    belief: &Belief<NX>,
+    plan: &Plan<NX, NU>,
+    tl: usize,
+    threshold: f64,
+) -> bool {
+    let dev = belief.mean - plan.states[tl];
+    let d2 = plan.covariances[tl]
+        .cholesky()
+        .map(|c| dev.dot(&c.solve(&dev)))
+        .unwrap_or(f64::INFINITY);
+    d2 > threshold * threshold
 }
 
 /// Replans from `belief` at step `step` over the remaining horizon,
