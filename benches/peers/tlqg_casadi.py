@@ -1,20 +1,48 @@
 #!/usr/bin/env python3
-"""Peer benchmark: the T-LQG "paper-car" problem solved with CasADi + IPOPT.
+"""Peer benchmark: T-LQG planning problems solved with CasADi + IPOPT.
 
 This is the reference transcription described in shared/design/problem.md
 ("as a new user would"): multiple shooting with decision variables
-u_0..u_{K-1}, x_1..x_K and P+_1..P+_K (lower triangle, 6 entries each), the
-dynamics and the covariance (EKF/Riccati) recursion as equality constraints,
-exact Hessian, diag(P+) >= 0 bounds, bound_relax_factor = 0, default guess
-(u = 0, states and covariances rolled out from xbar_0 with u = 0).
+u_0..u_{K-1}, x_1..x_K and P+_1..P+_K (lower triangle, nx (nx + 1) / 2
+entries each), the dynamics and the covariance (EKF/Riccati) recursion as
+equality constraints, exact Hessian, diag(P+) >= 0 bounds,
+bound_relax_factor = 0, default guess (u = 0, states and covariances rolled
+out from xbar_0 with u = 0). The control ball, the keep-out zones (with
+their margins) and the goal ball (with its margin) are squared-norm
+inequalities: |u_t|^2 <= r_u^2, |p(x_t) - o_j|^2 >= (rho_j + m_j)^2 for
+t = 1..K, |x_K - x_g|^2 <= (r_g - m_g)^2.
 
-Prints exactly one JSON line on stdout.
+Two modes:
 
-Usage: python3 tlqg_casadi.py [--K 40] [--eps 1.0] [--repeat 1] [--verbose]
+* Paper-car (default; what compare.py runs): the paper's scenario
+  (scenarios/paper_car.toml) with horizon K and dt = 4 / K. Prints exactly
+  one JSON line on stdout (K, eps, status, iterations, objective,
+  solve_time_s, wall_time_s).
+
+* --scenario FILE [FILE ...]: any scenario file of the project's format
+  (docs/scenario.md: unicycle, bicycle, point, double_integrator;
+  range_bearing and position sensors, stacked; keep-out zones with margins;
+  goal margin; control weights; eps; K). Writes one JSON line per file, on
+  stdout or appended to --jsonl: file, status (IPOPT's return status),
+  success (status is Solve_Succeeded), J (re-evaluated by the independent
+  numpy rollout of scenario_model.py at IPOPT's controls), J_ipopt (IPOPT's
+  own objective value), violation (the rollout's constraint violations),
+  iterations, solve_time_s (IPOPT's wall time, t_wall_total, without
+  building the expression graph), build_time_s, and the controls. A file's
+  [solver] section is ignored (those settings are tlqg's).
+
+IPOPT options: max_iter 3000 (--max-iter), max_wall_time 120 s
+(--max-wall-time), everything else IPOPT's default.
+
+Usage:
+    python3 tlqg_casadi.py [--K 40] [--eps 1.0] [--repeat 1] [--verbose]
+    python3 tlqg_casadi.py --scenario FILE [FILE ...] [--jsonl OUT] [--repeat 1]
+                           [--max-iter 3000] [--max-wall-time 120] [--verbose]
 """
 
 import argparse
 import json
+import math
 import os
 import subprocess
 import sys
@@ -30,96 +58,84 @@ except ImportError:  # install on first use (PyPI only)
     import casadi as ca
 import numpy as np
 
-# ---------------------------------------------------------------- scenario
-NX, NU = 3, 2
-X0 = np.array([2.0, -1.0, 0.0])
-XG = np.array([3.0, 1.0, 0.0])
-R_GOAL = 0.1
-R_U = 1.5
-W_U = 0.02 * np.eye(NU)
-OBST_C = np.array([2.4, 0.1])
-OBST_R = 0.4
-LANDMARKS = [(1.2, 0.4), (4.0, 0.6)]
-SIGMA_X0 = 0.01
-SIGMA_W = 0.01
-TOTAL_TIME = 4.0  # dt = 4 / K
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(os.path.dirname(HERE))
+sys.path.insert(0, HERE)
+import scenario_model as sm  # noqa: E402
 
-# Lower-triangle index pairs for symmetric 3x3 storage.
-TRIL = [(i, j) for i in range(NX) for j in range(i + 1)]  # 6 entries
+PAPER_CAR = os.path.join(ROOT, "scenarios", "paper_car.toml")
+PAPER_TOTAL_TIME = 4.0  # paper-car mode: dt = 4 / K
 
 
-def sym_from_vec(v):
-    """3x3 symmetric SX matrix from a 6-vector (lower triangle, row-major)."""
-    M = ca.SX.zeros(NX, NX)
-    for k, (i, j) in enumerate(TRIL):
+def tril(nx):
+    """Lower-triangle index pairs (row-major) for symmetric storage."""
+    return [(i, j) for i in range(nx) for j in range(i + 1)]
+
+
+def sym_from_vec(v, nx):
+    M = ca.SX.zeros(nx, nx)
+    for k, (i, j) in enumerate(tril(nx)):
         M[i, j] = v[k]
         M[j, i] = v[k]
     return M
 
 
-def vec_from_sym(M):
-    return ca.vertcat(*[M[i, j] for (i, j) in TRIL])
+def vec_from_sym(M, nx):
+    return ca.vertcat(*[M[i, j] for (i, j) in tril(nx)])
 
 
-def build_functions(dt, eps):
-    """Symbolic dynamics f, sensor h, noise R and the one-step covariance map."""
-    x = ca.SX.sym("x", NX)
-    u = ca.SX.sym("u", NU)
-    px, py, th = x[0], x[1], x[2]
-    v, om = u[0], u[1]
-
-    f_expr = ca.vertcat(px + dt * v * ca.cos(th), py + dt * v * ca.sin(th), th + dt * om)
-
-    h_parts, r_parts = [], []
-    for lx, ly in LANDMARKS:
-        dx, dy = lx - px, ly - py
-        d2 = dx * dx + dy * dy
-        h_parts += [ca.sqrt(d2), ca.atan2(dy, dx) - th]
-        s = eps**2 * (0.01 + 0.1 * d2)
-        r_parts += [s, s]
-    h_expr = ca.vertcat(*h_parts)
-    R_expr = ca.diag(ca.vertcat(*r_parts))
+def build_functions(sc):
+    """Symbolic dynamics f and the one-step covariance map of a scenario."""
+    nx, nu = sc.nx, sc.nu
+    x = ca.SX.sym("x", nx)
+    u = ca.SX.sym("u", nu)
+    f_expr = ca.vertcat(*sm.step(sc, [x[i] for i in range(nx)], [u[i] for i in range(nu)], ca))
+    meas = sm.measurements(sc, [x[i] for i in range(nx)], ca)
+    h_expr = ca.vertcat(*[m[0] for m in meas])
+    R_expr = ca.diag(ca.vertcat(*[sc.eps**2 * m[1] for m in meas]))
 
     A_expr = ca.jacobian(f_expr, x)
     H_expr = ca.jacobian(h_expr, x)
-
     f = ca.Function("f", [x, u], [f_expr])
     A = ca.Function("A", [x, u], [A_expr])
     H = ca.Function("H", [x], [H_expr])
     R = ca.Function("R", [x], [R_expr])
 
     # Covariance step: P+_{t-1} (vec), x_{t-1}, u_{t-1}, x_t -> P+_t (vec).
-    Q = eps**2 * dt * SIGMA_W * np.eye(NX)  # G = sqrt(dt) I
-    pv = ca.SX.sym("p", len(TRIL))
-    xn = ca.SX.sym("xn", NX)
-    P = sym_from_vec(pv)
+    Q = sc.q  # eps^2 dt diag(Sigma_w): G = sqrt(dt) I
+    pv = ca.SX.sym("p", len(tril(nx)))
+    xn = ca.SX.sym("xn", nx)
+    P = sym_from_vec(pv, nx)
     Ak = A(x, u)
     Pm = Ak @ P @ Ak.T + Q
     Hk = H(xn)
     S = Hk @ Pm @ Hk.T + R(xn)
     K_gain = Pm @ Hk.T  # P- H^T
     Pp = Pm - K_gain @ ca.solve(S, K_gain.T)
-    cov = ca.Function("cov", [pv, x, u, xn], [vec_from_sym(Pp)])
+    cov = ca.Function("cov", [pv, x, u, xn], [vec_from_sym(Pp, nx)])
     return f, cov
 
 
-def build_nlp(K, eps):
-    dt = TOTAL_TIME / K
-    f, cov = build_functions(dt, eps)
-    NP = len(TRIL)
-    P0 = vec_from_sym(ca.DM(eps**2 * SIGMA_X0 * np.eye(NX)))
+def build_nlp(sc):
+    """The multiple-shooting NLP of a scenario and its bounds and default guess."""
+    nx, nu, K = sc.nx, sc.nu, sc.horizon
+    f, cov = build_functions(sc)
+    TR = tril(nx)
+    NP = len(TR)
+    P0 = vec_from_sym(ca.DM(sc.p0), nx)
+    W_U = np.diag(sc.control_weight)
 
-    U = [ca.SX.sym(f"u{t}", NU) for t in range(K)]
-    X = [ca.SX.sym(f"x{t+1}", NX) for t in range(K)]
+    U = [ca.SX.sym(f"u{t}", nu) for t in range(K)]
+    X = [ca.SX.sym(f"x{t+1}", nx) for t in range(K)]
     Pv = [ca.SX.sym(f"P{t+1}", NP) for t in range(K)]
 
     # Decision vector and bounds (diag(P+) >= 0, everything else free).
     w, lbw, ubw = [], [], []
-    diag_idx = [k for k, (i, j) in enumerate(TRIL) if i == j]
+    diag_idx = [k for k, (i, j) in enumerate(TR) if i == j]
     for t in range(K):
         w += [U[t], X[t], Pv[t]]
-        lbw += [-np.inf] * NU + [-np.inf] * NX
-        ubw += [np.inf] * NU + [np.inf] * NX
+        lbw += [-np.inf] * nu + [-np.inf] * nx
+        ubw += [np.inf] * nu + [np.inf] * nx
         lp = [-np.inf] * NP
         for k in diag_idx:
             lp[k] = 0.0
@@ -128,66 +144,71 @@ def build_nlp(K, eps):
 
     J = 0
     g, lbg, ubg = [], [], []
-    x_prev, p_prev = ca.DM(X0), P0
+    x_prev, p_prev = ca.DM(sc.start), P0
     for t in range(K):
         # dynamics and covariance recursion as equalities
         g.append(X[t] - f(x_prev, U[t]))
-        lbg += [0.0] * NX
-        ubg += [0.0] * NX
+        lbg += [0.0] * nx
+        ubg += [0.0] * nx
         g.append(Pv[t] - cov(p_prev, x_prev, U[t], X[t]))
         lbg += [0.0] * NP
         ubg += [0.0] * NP
         # control ball |u|^2 <= r_u^2
         g.append(ca.sumsqr(U[t]))
         lbg.append(-np.inf)
-        ubg.append(R_U**2)
-        # keep-out |p - o|^2 >= rho^2 (t = 1..K)
-        g.append(ca.sumsqr(X[t][:2] - OBST_C))
-        lbg.append(OBST_R**2)
-        ubg.append(np.inf)
+        ubg.append(sc.control_radius**2)
+        # keep-out |p - o|^2 >= (rho + margin)^2 (t = 1..K)
+        for c, r, m in sc.zones:
+            g.append(ca.sumsqr(X[t][:2] - c))
+            lbg.append((r + m) ** 2)
+            ubg.append(np.inf)
         # cost: tr(P+_t) + u_{t-1}^T W_u u_{t-1}
         J += sum(Pv[t][k] for k in diag_idx) + ca.bilin(ca.DM(W_U), U[t], U[t])
         x_prev, p_prev = X[t], Pv[t]
-    # goal ball on the whole state
-    g.append(ca.sumsqr(X[-1] - XG))
+    # goal ball on the whole state, backed off by the goal margin
+    g.append(ca.sumsqr(X[-1] - sc.goal))
     lbg.append(-np.inf)
-    ubg.append(R_GOAL**2)
+    ubg.append((sc.goal_radius - sc.goal_margin) ** 2)
 
     nlp = {"x": ca.vertcat(*w), "f": J, "g": ca.vertcat(*g)}
 
     # Default guess: u = 0, roll out states and covariances from xbar_0.
     w0 = []
-    xk, pk = ca.DM(X0), P0
-    u0 = ca.DM.zeros(NU)
+    xk, pk = ca.DM(sc.start), P0
+    u0 = ca.DM.zeros(nu)
     for t in range(K):
         xn = f(xk, u0)
         pk = cov(pk, xk, u0, xn)
         xk = xn
-        w0 += [np.zeros(NU), np.array(xk).ravel(), np.array(pk).ravel()]
+        w0 += [np.zeros(nu), np.array(xk).ravel(), np.array(pk).ravel()]
     w0 = np.concatenate(w0)
 
     return nlp, dict(x0=w0, lbx=np.array(lbw), ubx=np.array(ubw),
                      lbg=np.array(lbg), ubg=np.array(ubg))
 
 
-def main():
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--K", type=int, default=40, help="horizon (dt = 4/K)")
-    ap.add_argument("--eps", type=float, default=1.0, help="noise scale")
-    ap.add_argument("--repeat", type=int, default=1, help="solve N times, report min solve time")
-    ap.add_argument("--verbose", action="store_true", help="IPOPT output on stderr")
-    args = ap.parse_args()
+def controls_of(sc, xopt):
+    """The controls u_0..u_{K-1} from IPOPT's decision vector."""
+    stride = sc.nu + sc.nx + len(tril(sc.nx))
+    v = np.asarray(xopt).ravel()
+    return np.array([v[t * stride: t * stride + sc.nu] for t in range(sc.horizon)])
 
-    t_wall0 = time.perf_counter()
-    nlp, bounds = build_nlp(args.K, args.eps)
+
+def solve(sc, args):
+    """Builds and solves one scenario; returns (sol, stats, best solve time, build time)."""
+    t0 = time.perf_counter()
+    nlp, bounds = build_nlp(sc)
     opts = {
         "ipopt.hessian_approximation": "exact",
         "ipopt.bound_relax_factor": 0.0,
+        "ipopt.max_iter": args.max_iter,
+        "ipopt.max_wall_time": args.max_wall_time,
         "ipopt.print_level": 5 if args.verbose else 0,
         "print_time": bool(args.verbose),
         "ipopt.sb": "yes",
     }
     solver = ca.nlpsol("solver", "ipopt", nlp, opts)
+    t_build = time.perf_counter() - t0
 
     best_time, sol, stats = np.inf, None, None
     for _ in range(max(1, args.repeat)):
@@ -196,18 +217,59 @@ def main():
         saved = os.dup(1)
         os.dup2(2, 1)
         try:
-            t0 = time.perf_counter()
-            sol = solver(**bounds)
             t1 = time.perf_counter()
+            sol = solver(**bounds)
+            t2 = time.perf_counter()
         finally:
             sys.stdout.flush()
             os.dup2(saved, 1)
             os.close(saved)
         stats = solver.stats()
-        t_solve = stats.get("t_wall_total", t1 - t0)
-        best_time = min(best_time, t_solve)
-    t_wall = time.perf_counter() - t_wall0
+        best_time = min(best_time, stats.get("t_wall_total", t2 - t1))
+    return sol, stats, best_time, t_build
 
+
+def finite_or_none(v):
+    return v if v is not None and math.isfinite(v) else None
+
+
+def scenario_line(path, args):
+    """One reference line for one scenario file."""
+    name = os.path.relpath(path, ROOT) if os.path.abspath(path).startswith(ROOT + os.sep) else path
+    sc = sm.load(path)
+    try:
+        sol, stats, t_solve, t_build = solve(sc, args)
+    except RuntimeError as e:  # CasADi raises on evaluation errors it cannot recover from
+        return {"file": name, "solver": "casadi-ipopt", "status": f"error: {e}", "success": False,
+                "J": None, "J_ipopt": None, "violation": None, "iterations": None,
+                "solve_time_s": None, "build_time_s": None, "controls": None}
+    u = controls_of(sc, sol["x"])
+    ro = sm.rollout(sc, u)
+    viol = sm.violations(sc, u, ro)
+    status = stats.get("return_status")
+    return {
+        "file": name,
+        "solver": "casadi-ipopt",
+        "status": status,
+        "success": status == "Solve_Succeeded",
+        "J": finite_or_none(ro.objective),
+        "J_ipopt": finite_or_none(float(sol["f"])),
+        "violation": viol,
+        "iterations": stats.get("iter_count"),
+        "solve_time_s": t_solve,
+        "build_time_s": t_build,
+        "controls": u.tolist(),
+    }
+
+
+def paper_car(args):
+    sc = sm.load(PAPER_CAR)
+    sc.horizon = args.K
+    sc.dt = PAPER_TOTAL_TIME / args.K
+    sc.eps = args.eps
+    t_wall0 = time.perf_counter()
+    sol, stats, best_time, _ = solve(sc, args)
+    t_wall = time.perf_counter() - t_wall0
     out = {
         "solver": "casadi-ipopt",
         "K": args.K,
@@ -219,6 +281,40 @@ def main():
         "wall_time_s": t_wall,
     }
     print(json.dumps(out, separators=(",", ":")))
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter,
+                                 epilog=__doc__.split("\n\n", 1)[1])
+    ap.add_argument("--K", type=int, default=40, help="paper-car horizon (dt = 4/K)")
+    ap.add_argument("--eps", type=float, default=1.0, help="paper-car noise scale")
+    ap.add_argument("--scenario", nargs="+", metavar="FILE", help="scenario files to solve instead of paper-car")
+    ap.add_argument("--jsonl", metavar="OUT", help="append the --scenario lines to this file (default: stdout)")
+    ap.add_argument("--repeat", type=int, default=1, help="solve N times, report min solve time")
+    ap.add_argument("--max-iter", type=int, default=3000, help="IPOPT max_iter (default 3000)")
+    ap.add_argument("--max-wall-time", type=float, default=120.0, help="IPOPT max_wall_time in s (default 120)")
+    ap.add_argument("--verbose", action="store_true", help="IPOPT output on stderr")
+    args = ap.parse_args()
+
+    if not args.scenario:
+        paper_car(args)
+        return
+    out = open(args.jsonl, "a") if args.jsonl else sys.stdout
+    try:
+        for i, path in enumerate(args.scenario):
+            line = scenario_line(path, args)
+            out.write(json.dumps(line, separators=(",", ":")) + "\n")
+            out.flush()
+            if args.jsonl:
+                print(f"[{i + 1}/{len(args.scenario)}] {line['file']}: {line['status']}, "
+                      f"J = {line['J']}, {line['iterations']} iterations, {line['solve_time_s']:.3f} s"
+                      if line["solve_time_s"] is not None else
+                      f"[{i + 1}/{len(args.scenario)}] {line['file']}: {line['status']}",
+                      file=sys.stderr, flush=True)
+    finally:
+        if args.jsonl:
+            out.close()
 
 
 if __name__ == "__main__":
