@@ -21,9 +21,10 @@ Every goal is at most half of the model's reach (K dt r_u; for the double
 integrator, which must stop at the goal, r_u (K dt)^2 / 4) and at least
 0.4 m away; no zone (with its margin) comes within 0.1 m of the goal ball or
 of the start. Each file is checked with `tlqg check FILE` (the parser and the
-model's derivative checks); a file it does not accept is drawn again with
+model's derivative checks); a file it rejects (exit code 2) is drawn again with
 the next attempt number, so the corpus depends only on the seed and the
-parser. Each file's header comment gives the command that made it.
+parser. A file it reads but whose finite-difference checks disagree along
+its probe rollout (exit code 1) is kept, with a header line saying so. Each file's header comment gives the command that made it.
 
 Usage:
     python3 benches/corpus/generate.py [--seed 23] [--count 250] [--paper 80]
@@ -274,9 +275,15 @@ def toml_text(name, sc, header):
     return "\n".join(out) + "\n"
 
 
-def accepted(tlqg, path):
+def check(tlqg, path):
+    """`tlqg check FILE`: (accepted, derivatives agree, message). Exit code 2
+    is a file the CLI rejects; 1 a file it reads whose finite-difference
+    checks disagree somewhere along its probe rollout (a constant control
+    from the start, which for a bicycle can steer through tan's pole at
+    delta = pi/2, or pass a landmark): a valid problem, kept."""
     p = subprocess.run([tlqg, "check", path], capture_output=True, text=True)
-    return p.returncode == 0, (p.stderr.strip() or p.stdout.strip().splitlines()[-1:])
+    fails = [l.rsplit(None, 2)[0].strip() for l in p.stdout.splitlines() if l.endswith("FAIL")]
+    return p.returncode in (0, 1), p.returncode == 0, (p.stderr.strip() or "; ".join(fails))
 
 
 def main():
@@ -298,7 +305,7 @@ def main():
         os.remove(f)
     command = (f"python3 benches/corpus/generate.py --seed {args.seed} --count {args.count} "
                f"--paper {args.paper}")
-    rejected = 0
+    rejected = disagree = 0
     n_general = args.count - args.paper
     jobs = [(FAMILY_PAPER, i) for i in range(args.paper)] + [(FAMILY_GENERAL, i) for i in range(n_general)]
     for family, i in jobs:
@@ -321,8 +328,15 @@ def main():
             path = os.path.join(args.out, name + ".toml")
             with open(path, "w") as f:
                 f.write(toml_text(name, sc, header))
-            ok, why = accepted(args.tlqg, path)
+            ok, agree, why = check(args.tlqg, path)
             if ok:
+                if not agree:
+                    disagree += 1
+                    with open(path) as f:
+                        text = f.read()
+                    with open(path, "w") as f:
+                        f.write(f"# tlqg check: finite differences disagree along its probe rollout ({why})\n"
+                                + text)
                 break
             rejected += 1
             print(f"{name} attempt {attempt} rejected by tlqg check: {why}", file=sys.stderr)
@@ -330,7 +344,8 @@ def main():
         else:
             sys.exit(f"case {family}/{i}: no accepted variant in 100 attempts")
     print(f"wrote {len(jobs)} scenario files to {os.path.relpath(args.out, ROOT)} "
-          f"({rejected} drawn variants rejected by tlqg check and redrawn)")
+          f"({rejected} drawn variants rejected by tlqg check and redrawn; {disagree} kept whose "
+          f"finite-difference checks disagree along tlqg check's probe rollout)")
 
 
 if __name__ == "__main__":

@@ -179,6 +179,11 @@ def machine():
     return f"{model}, {cores} cores"
 
 
+def commit():
+    p = subprocess.run(["git", "-C", ROOT, "describe", "--always", "--dirty"], capture_output=True, text=True)
+    return p.stdout.strip() or "unknown"
+
+
 def fmt_j(v):
     return "-" if v is None else f"{v:.7g}"
 
@@ -357,7 +362,8 @@ def main():
             f"IPOPT reference lines in {rel(args.reference)}{', rerun now' if args.rerun_ipopt else ''}), "
             f"tlqg with default settings{' and solver.multistart = true' if args.multistart else ''}"
             f"{f', {args.jobs} processes at once' if args.jobs > 1 else ', one process at a time'}. "
-            f"Machine: {machine()}. Date: {datetime.date.today().isoformat()}. Command: `{command}`.",
+            f"Machine: {machine()}. Date: {datetime.date.today().isoformat()}. Work tree: {commit()}. "
+            f"Command: `{command}`.",
             ""]
     print("\n".join(head + lines))
     if args.markdown:
