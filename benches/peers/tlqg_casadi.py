@@ -28,7 +28,8 @@ Two modes:
   numpy rollout of scenario_model.py at IPOPT's controls), J_ipopt (IPOPT's
   own objective value), violation (the rollout's constraint violations),
   iterations, solve_time_s (IPOPT's wall time, t_wall_total, without
-  building the expression graph), build_time_s, and the controls. A file's
+  building the expression graph), build_time_s, load_average (the machine's
+  1-minute load average after the solve), and the controls. A file's
   [solver] section is ignored (those settings are tlqg's).
 
 IPOPT options: max_iter 3000 (--max-iter), max_wall_time 120 s
@@ -250,6 +251,7 @@ def scenario_line(path, args):
     return {
         "file": name,
         "solver": "casadi-ipopt",
+        "load_average": os.getloadavg()[0],
         "status": status,
         "success": status == "Solve_Succeeded",
         "J": finite_or_none(ro.objective),
