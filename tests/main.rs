@@ -3,6 +3,7 @@
 #![forbid(unsafe_code)]
 
 mod cli;
+mod corpus;
 mod exec;
 mod hardening;
 mod policy;
