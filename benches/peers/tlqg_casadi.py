@@ -32,6 +32,13 @@ Two modes:
   1-minute load average after the solve), and the controls. A file's
   [solver] section is ignored (those settings are tlqg's).
 
+* --scenario FILE --check-plan PLAN_JSON: no solve; the NLP's objective
+  and constraints evaluated at tlqg's plan (its controls, states and
+  covariances as the decision vector): one JSON line with both objectives,
+  their relative difference, the largest equality residual (dynamics and
+  covariance recursion) and the largest inequality violation. The check that
+  the two transcriptions describe the same problem.
+
 IPOPT options: max_iter 3000 (--max-iter), max_wall_time 120 s
 (--max-wall-time), everything else IPOPT's default.
 
@@ -39,6 +46,7 @@ Usage:
     python3 tlqg_casadi.py [--K 40] [--eps 1.0] [--repeat 1] [--verbose]
     python3 tlqg_casadi.py --scenario FILE [FILE ...] [--jsonl OUT] [--repeat 1]
                            [--max-iter 3000] [--max-wall-time 120] [--verbose]
+    python3 tlqg_casadi.py --scenario FILE --check-plan OUT/plan.json
 """
 
 import argparse
@@ -264,6 +272,33 @@ def scenario_line(path, args):
     }
 
 
+def check_plan(path, plan_path):
+    """The NLP's objective and constraints at a tlqg plan (plan.json's
+    controls, states and covariances as the decision vector): the check that
+    this transcription and tlqg's solve the same problem."""
+    sc = sm.load(path)
+    with open(plan_path) as f:
+        plan = json.load(f)
+    nlp, bounds = build_nlp(sc)
+    w = []
+    for t in range(sc.horizon):
+        P = np.array(plan["covariances"][t + 1])
+        w += [plan["controls"][t], plan["states"][t + 1], [P[i, j] for (i, j) in tril(sc.nx)]]
+    w = np.concatenate([np.asarray(v, float) for v in w])
+    fg = ca.Function("fg", [nlp["x"]], [nlp["f"], nlp["g"]])
+    fv, gv = fg(w)
+    fv, gv = float(fv), np.array(gv).ravel()
+    lbg, ubg = bounds["lbg"], bounds["ubg"]
+    eq = lbg == ubg
+    eq_res = float(np.max(np.abs(gv[eq] - lbg[eq]))) if eq.any() else 0.0
+    ineq = np.maximum(lbg - gv, gv - ubg)[~eq]
+    out = {"file": path, "plan": plan_path, "J_casadi": fv, "objective": plan["objective"],
+           "relative_difference": abs(fv - plan["objective"]) / abs(plan["objective"]),
+           "max_equality_residual": eq_res,
+           "max_inequality_violation": float(max(0.0, ineq.max())) if ineq.size else 0.0}
+    print(json.dumps(out, separators=(",", ":")))
+
+
 def paper_car(args):
     sc = sm.load(PAPER_CAR)
     sc.horizon = args.K
@@ -292,6 +327,8 @@ def main():
     ap.add_argument("--K", type=int, default=40, help="paper-car horizon (dt = 4/K)")
     ap.add_argument("--eps", type=float, default=1.0, help="paper-car noise scale")
     ap.add_argument("--scenario", nargs="+", metavar="FILE", help="scenario files to solve instead of paper-car")
+    ap.add_argument("--check-plan", metavar="PLAN_JSON",
+                    help="with one --scenario FILE: evaluate the NLP at tlqg's plan.json instead of solving")
     ap.add_argument("--jsonl", metavar="OUT", help="append the --scenario lines to this file (default: stdout)")
     ap.add_argument("--repeat", type=int, default=1, help="solve N times, report min solve time")
     ap.add_argument("--max-iter", type=int, default=3000, help="IPOPT max_iter (default 3000)")
@@ -299,6 +336,11 @@ def main():
     ap.add_argument("--verbose", action="store_true", help="IPOPT output on stderr")
     args = ap.parse_args()
 
+    if args.check_plan:
+        if not args.scenario or len(args.scenario) != 1:
+            ap.error("--check-plan needs exactly one --scenario FILE")
+        check_plan(args.scenario[0], args.check_plan)
+        return
     if not args.scenario:
         paper_car(args)
         return
