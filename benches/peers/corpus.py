@@ -221,6 +221,18 @@ def summarise(cases, run):
     L.append(f"| total solve time over the corpus (s) | {ts:.1f} | {run['ipopt_solve_s']:.1f} |")
     L.append(f"| wall time of the corpus run (s) | {run['tlqg_wall_s']:.1f} | "
              f"{run['ipopt_wall_s']:.1f} (expression graphs and solves) |")
+    mt = [abs(c["tlqg"]["J"] - c["tlqg"]["J_reported"]) / abs(c["tlqg"]["J_reported"]) for c in cases
+          if c["tlqg"]["J"] is not None and c["tlqg"]["J_reported"]]
+    mi = [abs(c["ipopt"]["J"] - c["ipopt"]["J_ipopt"]) / abs(c["ipopt"]["J_ipopt"]) for c in i_conv
+          if c["ipopt"]["J_ipopt"]]
+    stats["rollout_vs_tlqg_max_rel"] = max(mt) if mt else None
+    stats["rollout_vs_ipopt_max_rel"] = max(mi) if mi else None
+    L.append("")
+    L.append(f"Transcription check: the numpy rollout of tlqg's controls reproduces tlqg's reported objective "
+             f"to {max(mt) if mt else float('nan'):.1e} relative (largest over {len(mt)} plans); of IPOPT's "
+             f"controls, IPOPT's own objective to {max(mi) if mi else float('nan'):.1e} (over its {len(mi)} "
+             f"converged cases; IPOPT's states and covariances are variables that meet the recursion only "
+             f"to its tolerance).")
     L.append("")
     L.append(f"J_tlqg / J_IPOPT over the {len(both)} cases where both converge:")
     L.append("")
