@@ -220,6 +220,7 @@ where
         "iterations": plan.iterations,
         "attempts": plan.attempts,
         "total_iterations": plan.total_iterations,
+        "restorations": plan.restorations,
         "solve_time_s": plan.timings.total,
         "states": rows(&plan.states),
         "controls": rows(&plan.controls),
@@ -298,7 +299,7 @@ fn summary<const NX: usize, const NU: usize>(
     zones: &[tlqg::solve::KeepOut],
 ) {
     let r = &plan.residuals;
-    let starts = if plan.attempts > 1 {
+    let mut starts = if plan.attempts > 1 {
         format!(
             "; best of {} starts, {} iterations in all",
             plan.attempts, plan.total_iterations
@@ -306,6 +307,13 @@ fn summary<const NX: usize, const NU: usize>(
     } else {
         String::new()
     };
+    if plan.restorations > 0 {
+        starts += &format!(
+            "; {} feasibility restoration phase{}",
+            plan.restorations,
+            if plan.restorations > 1 { "s" } else { "" }
+        );
+    }
     say!(
         "{name}: {} (objective {:.7}, {} iterations, {:.3} s{starts})",
         plan.status,

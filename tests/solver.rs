@@ -313,6 +313,56 @@ fn goal_inside_a_keep_out_zone_is_locally_infeasible() {
         "{text}"
     );
     assert!(v.iter().all(|x| x.amount > 1e-3), "{text}");
+    // The restoration phase ran and ended at the least violation there is:
+    // within the zone of radius 0.4 around the goal centre every final
+    // position violates the goal ball and the zone by 0.3 together.
+    let r = restoration_evidence(&plan);
+    assert!((r.violation - 0.3).abs() < 1e-3, "{text}");
+    assert!(text.contains("restoration phase"), "{text}");
+}
+
+/// The restoration phase's evidence of a locally infeasible plan.
+fn restoration_evidence<const NX: usize, const NU: usize>(
+    plan: &Plan<NX, NU>,
+) -> tlqg::solve::Restoration {
+    match &plan.status {
+        Status::LocallyInfeasible(inf) => {
+            let r = inf.restoration.clone().expect("the restoration phase ran");
+            assert!(r.violation > 1e-6 && r.iterations >= r.stalled_for, "{r:?}");
+            r
+        }
+        s => panic!("expected locally infeasible, got {s}"),
+    }
+}
+
+/// A goal out of reach behind a wall of zones: eight overlapping zones in a
+/// ring around it. The solve ends locally infeasible, after the
+/// restoration phase found no way through the ring, with its evidence.
+#[test]
+fn a_goal_behind_a_ring_of_zones_is_locally_infeasible_with_evidence() {
+    let goal = Vector3::new(3.0, 1.0, 0.0);
+    let mut builder = Problem::builder(
+        paper_car::belief_model(1.0).unwrap(),
+        CostSum::paper(Matrix2::identity() * 0.02),
+    )
+    .horizon(40)
+    .start(paper_car::start())
+    .goal(goal, 0.1)
+    .control_radius(1.5);
+    for i in 0..8 {
+        let a = i as f64 * std::f64::consts::FRAC_PI_4;
+        builder = builder.keep_out([3.0 + 0.6 * a.cos(), 1.0 + 0.6 * a.sin()], 0.3);
+    }
+    let problem = builder.build().unwrap();
+    let plan = solve(&problem, &Settings::default()).unwrap();
+    let (v, text) = locally_infeasible(&plan);
+    assert!(!v.is_empty(), "{text}");
+    let r = restoration_evidence(&plan);
+    assert!(r.stalled_for >= 15, "{r:?}");
+    assert!(text.contains("restoration phase"), "{text}");
+    // The zones overlap (neighbouring centres 0.46 apart, radii 0.3), so
+    // any path in violates some zone or the goal ball by a clear margin.
+    assert!(r.violation > 1e-2, "{r:?}");
 }
 
 /// The violations and the message of a plan that must have ended locally
@@ -322,7 +372,7 @@ fn locally_infeasible<const NX: usize, const NU: usize>(
 ) -> (&[tlqg::solve::Violation], String) {
     assert!(plan.states.iter().all(|x| x.iter().all(|v| v.is_finite())));
     match &plan.status {
-        Status::LocallyInfeasible(v) => (v, plan.status.to_string()),
+        Status::LocallyInfeasible(inf) => (&inf.violations, plan.status.to_string()),
         s => panic!("expected locally infeasible, got {s}"),
     }
 }
@@ -618,9 +668,10 @@ fn multistart_keeps_the_best_local_optimum() {
         three.objectives
     );
     assert!(multi.objective <= single.objective + 1e-12);
-    // Measured: the default guess ends at J = 0.9315725 (49 iterations)
-    // and the best detour at 0.7982699, IPOPT's optimum from the default
-    // guess (README, "Several starts").
+    // Measured: the default guess ends at J = 0.9315725 and the best
+    // detour at 0.7987633, 0.06% above IPOPT's 0.7982700 from the default
+    // guess (a neighbouring local optimum: with the zones' curvature kept in
+    // the infeasible phase the detour reached IPOPT's).
     assert!(
         multi.objective < single.objective - 0.05,
         "multistart {} vs single start {}",
@@ -628,7 +679,7 @@ fn multistart_keeps_the_best_local_optimum() {
         single.objective
     );
     assert!(
-        (multi.objective - 0.7982699).abs() < 1e-6,
+        (multi.objective - 0.7987633).abs() < 1e-6,
         "{}",
         multi.objective
     );
@@ -648,11 +699,13 @@ fn multistart_keeps_the_best_local_optimum() {
     );
 }
 
-/// A zone across the straight path that the default guess cannot get
-/// around (radius 0.8 instead of 0.4): `solve` retries from detour guesses
-/// on either side and converges.
+/// A zone across the straight path (radius 0.8 instead of 0.4). The
+/// default guess used to end locally infeasible in front of it, with the
+/// detour retries converging; with the zones' curvature left out of the
+/// infeasible phase (and the restoration phase behind it) the default guess
+/// goes round on its own. The detour guesses stay clear of the zone.
 #[test]
-fn a_zone_across_the_path_is_passed_by_a_detour_retry() {
+fn a_zone_across_the_path_is_passed_from_the_default_guess() {
     let problem = Problem::builder(
         paper_car::belief_model(1.0).unwrap(),
         CostSum::paper(Matrix2::identity() * 0.02),
@@ -681,9 +734,11 @@ fn a_zone_across_the_path_is_passed_by_a_detour_retry() {
         .fold(f64::INFINITY, f64::min);
     assert!(closest > -1e-8, "{closest}");
     assert!((rederive(&problem, &plan) - plan.objective).abs() < 1e-9);
-    // Measured: from u = 0 alone the solve ends locally infeasible, stuck
-    // in front of the zone.
-    assert!(!plain.status.is_converged(), "{}", plain.status);
+    // Measured: from u = 0 alone the solve converges (37 iterations, J =
+    // 2.2761405), as `solve`'s first attempt.
+    assert!(plain.status.is_converged(), "{}", plain.status);
+    assert_eq!(plan.attempts, 1);
+    assert!((plain.objective - plan.objective).abs() < 1e-6);
     // The detour guesses go round the zone on either side.
     for side in [1.0, -1.0] {
         let path = tlqg::solve::detour_guess(&problem, side).unwrap();
@@ -762,4 +817,50 @@ radius = 0.4
         "{}",
         plan.objective
     );
+}
+
+/// A start in the shadow of two zones (corpus file g064: a unicycle with a
+/// position sensor, three zones, the goal behind the middle two): from the
+/// default guess the optimality phase stalls infeasible against the zones,
+/// the restoration phase finds a feasible path, and the solve converges
+/// from there to IPOPT's optimum from the same guess (J = 26.8697581 in
+/// benches/corpus/ipopt.jsonl), with no other start.
+#[test]
+fn the_restoration_phase_rescues_a_start_in_the_shadow_of_zones() {
+    let text = include_str!("../benches/corpus/scenarios/g064-unicycle-pos-z3.toml");
+    let tlqg::scenario::Scenario::Unicycle(b) = tlqg::scenario::parse(text, "g064").unwrap() else {
+        panic!("a unicycle scenario");
+    };
+    let plan = solve(&b.problem, &b.solver).unwrap();
+    assert_eq!(plan.status, Status::Converged, "{}", plan.status);
+    assert_eq!(plan.attempts, 1);
+    assert!(plan.restorations >= 1, "{}", plan.restorations);
+    assert!(plan.residuals.primal_inf <= 1e-8);
+    assert!(
+        plan.objective <= 26.8697581 * (1.0 + 1e-6),
+        "{}",
+        plan.objective
+    );
+    assert!((rederive(&b.problem, &plan) - plan.objective).abs() < 1e-9);
+}
+
+/// Corpus file pc-010 (paper-car-like: two landmarks, two zones near the
+/// start-goal segment): every start used to end locally infeasible with the
+/// goal missed by 0.22 and more, while IPOPT converges from the default
+/// guess (J = 2.4205558). Now `solve` converges at IPOPT's optimum.
+#[test]
+fn a_paper_car_like_case_once_locally_infeasible_converges_at_ipopts_optimum() {
+    let text = include_str!("../benches/corpus/scenarios/pc-010.toml");
+    let tlqg::scenario::Scenario::Unicycle(b) = tlqg::scenario::parse(text, "pc-010").unwrap()
+    else {
+        panic!("a unicycle scenario");
+    };
+    let plan = solve(&b.problem, &b.solver).unwrap();
+    assert_eq!(plan.status, Status::Converged, "{}", plan.status);
+    assert!(
+        plan.objective <= 2.4205558 * (1.0 + 1e-6),
+        "{}",
+        plan.objective
+    );
+    assert!((rederive(&b.problem, &plan) - plan.objective).abs() < 1e-9);
 }

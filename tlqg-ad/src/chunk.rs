@@ -214,6 +214,83 @@ pub fn jacobian<F: VectorFunction + ?Sized>(
     by_lanes!(n, ws, jacobian_lanes(f, x, value, jac));
 }
 
+/// The Jacobian columns of `f` at `x` for the inputs `seeds` only (the
+/// other inputs are held at their values), into those columns of `jac`
+/// (`n_out x n_in`; the other columns are left as they are), by
+/// [`n_chunks`]`(seeds.len())` dual passes of
+/// [`lanes_per_pass`]`(seeds.len())` directions. For a function whose
+/// derivatives in some inputs are known otherwise (in closed form, or
+/// zero), it costs the passes of the others alone. Each column is computed
+/// by the same operations as in [`jacobian`] with the same lane count.
+///
+/// # Panics
+/// If `x`, `value` or `jac` do not match the function's sizes, or a seed
+/// is not an input (a programming error on the Rust side).
+#[track_caller]
+pub fn jacobian_seeded<F: VectorFunction + ?Sized>(
+    f: &F,
+    x: &[f64],
+    seeds: &[usize],
+    value: &mut [f64],
+    jac: &mut DMatrix<f64>,
+    ws: &mut JacobianWorkspace,
+) {
+    let (n, m) = (f.n_in(), f.n_out());
+    assert_eq!(
+        x.len(),
+        n,
+        "jacobian_seeded: x has length {} (it should be {n})",
+        x.len()
+    );
+    assert_eq!(
+        value.len(),
+        m,
+        "jacobian_seeded: value has length {} (it should be {m})",
+        value.len()
+    );
+    assert_eq!(
+        jac.shape(),
+        (m, n),
+        "jacobian_seeded: jac has the wrong shape"
+    );
+    assert!(
+        seeds.iter().all(|&s| s < n),
+        "jacobian_seeded: a seed is not an input"
+    );
+    by_lanes!(seeds.len(), ws, seeded_lanes(f, x, seeds, value, jac));
+}
+
+/// [`jacobian_seeded`] in passes of `L` directions.
+fn seeded_lanes<F: VectorFunction + ?Sized, const L: usize>(
+    f: &F,
+    x: &[f64],
+    seeds: &[usize],
+    value: &mut [f64],
+    jac: &mut DMatrix<f64>,
+    buf: &mut Lanes<L>,
+) {
+    let (n, m) = (x.len(), value.len());
+    buf.x.resize(n, DualSVec::from_re(0.0));
+    buf.y.resize(m, DualSVec::from_re(0.0));
+    for start in (0..seeds.len().max(1)).step_by(L) {
+        let end = (start + L).min(seeds.len());
+        for (xd, &v) in buf.x.iter_mut().zip(x) {
+            *xd = DualSVec::from_re(v);
+        }
+        for (lane, &var) in seeds[start..end].iter().enumerate() {
+            buf.x[var] = DualSVec::from_re(x[var]).derivative(lane);
+        }
+        f.eval(&buf.x, &mut buf.y);
+        for i in 0..m {
+            value[i] = buf.y[i].re;
+            match &buf.y[i].eps.0 {
+                Some(e) => (start..end).for_each(|k| jac[(i, seeds[k])] = e[k - start]),
+                None => (start..end).for_each(|k| jac[(i, seeds[k])] = 0.0),
+            }
+        }
+    }
+}
+
 /// [`jacobian`] in passes of `L` directions.
 fn jacobian_lanes<F: VectorFunction + ?Sized, const L: usize>(
     f: &F,
@@ -248,6 +325,44 @@ fn jacobian_lanes<F: VectorFunction + ?Sized, const L: usize>(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The seeded columns equal the full Jacobian's; the others are left
+    /// alone.
+    #[test]
+    fn seeded_columns_equal_the_full_jacobian() {
+        struct Mix;
+        impl VectorFunction for Mix {
+            fn n_in(&self) -> usize {
+                11
+            }
+            fn n_out(&self) -> usize {
+                3
+            }
+            fn eval<D: Scalar>(&self, x: &[D], y: &mut [D]) {
+                let s = x.iter().fold(D::from(0.0), |a, &v| a + v);
+                y[0] = x[0] * x[10] + s.sin();
+                y[1] = x[3].exp() * x[7] - x[2] * x[2];
+                y[2] = (x[5] * x[9] + x[1]).cos();
+            }
+        }
+        let x: Vec<f64> = (0..11).map(|i| 0.1 * i as f64 - 0.3).collect();
+        let (mut v, mut full) = (vec![0.0; 3], DMatrix::zeros(3, 11));
+        let mut ws = JacobianWorkspace::new();
+        jacobian(&Mix, &x, &mut v, &mut full, &mut ws);
+        let seeds = [0, 2, 3, 7, 9, 10];
+        let (mut v2, mut part) = (vec![0.0; 3], DMatrix::from_element(3, 11, f64::NAN));
+        jacobian_seeded(&Mix, &x, &seeds, &mut v2, &mut part, &mut ws);
+        assert_eq!(v, v2);
+        for c in 0..11 {
+            for r in 0..3 {
+                if seeds.contains(&c) {
+                    assert!((part[(r, c)] - full[(r, c)]).abs() <= 1e-15, "({r}, {c})");
+                } else {
+                    assert!(part[(r, c)].is_nan(), "column {c} was written");
+                }
+            }
+        }
+    }
 
     /// `y_k = sin(x_k) x_{k+1 mod n} + exp(0.1 sum x)` for `k < n`, and
     /// `y_n = sum x_i^2`.

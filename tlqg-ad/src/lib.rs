@@ -72,8 +72,8 @@ pub use num_dual;
 pub use num_dual::DualNum;
 
 pub use chunk::{
-    CHUNK, Dual1, JacobianWorkspace, VectorFunction, jacobian, jacobian2, lane_of, lanes_per_pass,
-    n_chunks, seed_block, seed_slice, write_lanes,
+    CHUNK, Dual1, JacobianWorkspace, VectorFunction, jacobian, jacobian_seeded, jacobian2, lane_of,
+    lanes_per_pass, n_chunks, seed_block, seed_slice, write_lanes,
 };
 pub use fd::{
     FdError, FdOptions, FdReport, check_gradient, check_jacobian, fd_gradient, fd_jacobian,

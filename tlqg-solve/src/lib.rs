@@ -82,7 +82,9 @@ pub use exec::{
 };
 pub use ipm::{IpmBackend, IpmSettings};
 pub use observer::{IterationRecord, Observer, TablePrinter};
-pub use plan::{Multipliers, Plan, Residuals, Status, Timings, Violation};
+pub use plan::{
+    Infeasibility, Multipliers, Plan, Residuals, Restoration, Status, Timings, Violation,
+};
 pub use policy::Policy;
 pub use problem::{
     BoxBounds, GoalBall, KeepOut, NoConstraints, Problem, ProblemBuilder, StageConstraints,

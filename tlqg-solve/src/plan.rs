@@ -40,6 +40,43 @@ impl fmt::Display for Violation {
     }
 }
 
+/// Why a solve ends locally infeasible: what stays violated, and what the
+/// feasibility restoration phase found.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Infeasibility {
+    /// The violated constraints at the returned iterate.
+    pub violations: Vec<Violation>,
+    /// The restoration phase's evidence (`None` only when no phase could
+    /// run, as after its limit per attempt).
+    pub restoration: Option<Restoration>,
+}
+
+/// The evidence of a feasibility restoration phase that ended at a
+/// stationary point of the constraint violation: minimising the violation
+/// alone (see [`solve`](crate::solve)), no step reduced it any more.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Restoration {
+    /// Iterations of the phase.
+    pub iterations: usize,
+    /// The l1 constraint violation where the phase started.
+    pub violation_start: f64,
+    /// The l1 constraint violation where it ended (positive).
+    pub violation: f64,
+    /// The phase's last iterations in which the violation fell by less
+    /// than 0.1% in all.
+    pub stalled_for: usize,
+}
+
+impl fmt::Display for Restoration {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "the feasibility restoration phase ({} iterations, minimising the violation alone) ended where no step reduces it: l1 violation {:.3e} (from {:.3e}), down by less than 0.1% over its last {} iterations",
+            self.iterations, self.violation, self.violation_start, self.stalled_for
+        )
+    }
+}
+
 /// How a solve ended. The plan always holds the best iterate found.
 #[derive(Clone, Debug, PartialEq)]
 #[non_exhaustive]
@@ -50,10 +87,11 @@ pub enum Status {
     IterationLimit,
     /// The wall-time limit was reached first.
     TimeLimit,
-    /// The iterates settled at a point that violates constraints and from
-    /// which no step reduces the violation: the problem is (locally)
-    /// infeasible. Lists what remains violated.
-    LocallyInfeasible(Vec<Violation>),
+    /// The iterates settled at a point that violates constraints, and the
+    /// feasibility restoration phase from there ended at a stationary point
+    /// of the violation: the problem is (locally) infeasible. Lists what
+    /// remains violated and the phase's evidence.
+    LocallyInfeasible(Infeasibility),
     /// A model function returned NaN or infinity and no step back avoided it.
     NonFiniteEvaluation {
         /// The step at which it happened.
@@ -89,10 +127,13 @@ impl fmt::Display for Status {
             Status::Converged => write!(f, "converged"),
             Status::IterationLimit => write!(f, "iteration limit reached"),
             Status::TimeLimit => write!(f, "time limit reached"),
-            Status::LocallyInfeasible(v) => {
+            Status::LocallyInfeasible(inf) => {
                 write!(f, "locally infeasible")?;
-                for (i, x) in v.iter().enumerate() {
+                for (i, x) in inf.violations.iter().enumerate() {
                     write!(f, "{} {x}", if i == 0 { ":" } else { ";" })?;
+                }
+                if let Some(r) = &inf.restoration {
+                    write!(f, "; {r}")?;
                 }
                 Ok(())
             }
@@ -185,6 +226,9 @@ pub struct Plan<const NX: usize, const NU: usize> {
     pub attempts: usize,
     /// SQP iterations over all those attempts.
     pub total_iterations: usize,
+    /// Feasibility restoration phases the returned attempt ran (see
+    /// [`solve`](crate::solve)); their iterations count in `iterations`.
+    pub restorations: usize,
     /// `x^p_0 .. x^p_K`.
     pub states: Vec<SVector<f64, NX>>,
     /// `u^p_0 .. u^p_{K-1}`.

@@ -58,7 +58,7 @@ pub struct Settings {
     /// converged plan. The problem is nonconvex and the zones split the
     /// paths into classes, so one start finds one local optimum: on
     /// paper-car at noise scale 0.1 and K = 40 the default guess ends at
-    /// J = 0.9316 and a detour at 0.7983. Three solves when all converge
+    /// J = 0.9316 and a detour at 0.7988. Three solves when all converge
     /// (up to six, as without this flag, when none does: see
     /// [`solve`](crate::solve)); no effect
     /// on a problem without a goal, without keep-out zones or whose model

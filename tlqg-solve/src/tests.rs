@@ -196,6 +196,9 @@ fn constraint_jacobian_gradient_and_lagrangian_hessian_match_finite_differences(
     // against differences of the Lagrangian gradient q + A^T y.
     set_z(&mut s, &z0);
     s.y.copy_from_slice(&y);
+    // (The exact Hessian, zones' curvature included, as at a feasible
+    // iterate: while infeasible the solver leaves that curvature out.)
+    s.meas.primal_inf = 0.0;
     let windows = s.eval_hessians().unwrap();
     let hess = global_hessian(&s, &windows);
     let fd = fd_jacobian(

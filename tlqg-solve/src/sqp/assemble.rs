@@ -257,7 +257,14 @@ where
                     self.b[r + 1 + i] = it.u[t - 1][i];
                 }
             }
-            // Gradient of the objective.
+            // Gradient of the objective (in the restoration phase, of the
+            // proximity term alone).
+            if let Some(prox) = &self.restoration {
+                for i in 0..NU {
+                    self.q[l.col_u(t) + i] += prox.gradient(t, i, &it.u[t - 1]);
+                }
+                continue;
+            }
             for i in 0..NX {
                 self.q[l.col_x(t) + i] += c.ojac[(0, i)];
             }

@@ -217,10 +217,23 @@ where
         let l = &self.lay;
         let c = &mut self.stages[t - 1];
         wts.fill(0.0);
-        wts[0] = 1.0;
+        // (The restoration phase's objective is its proximity term alone.)
+        wts[0] = if self.restoration.is_some() { 0.0 } else { 1.0 };
         if exact {
+            // The keep-out zones' curvature only once the iterate is
+            // feasible: while it is not, their (elastic) multipliers reach
+            // the penalty, and `y (d^2 g)`, negative along the zone's
+            // boundary, made the shift `mu` and the steps crawl into the
+            // zones (measured over the corpus: 238 instead of 234 of 250
+            // converge, 205 instead of 199 of 228 as good as IPOPT; dropping
+            // it only for the rows inside a zone: 202).
+            let feasible = self.meas.primal_inf <= self.set.tol_primal;
             for j in 0..l.nk {
-                wts[1 + j] = self.y[l.keep_row(t, j)];
+                wts[1 + j] = if feasible {
+                    self.y[l.keep_row(t, j)]
+                } else {
+                    0.0
+                };
             }
             for i in 0..l.ng {
                 wts[1 + l.nk + i] = self.y[l.user_row(t, i)];
@@ -244,6 +257,12 @@ where
             hw.as_mut_slice(),
             l.nwin(),
         );
+        if let Some(prox) = &self.restoration {
+            let uo = NX + l.m; // window offset of u_{t-1}
+            for i in 0..NU {
+                hw[(uo + i, uo + i)] += prox.weight[i];
+            }
+        }
         Ok(())
     }
 }

@@ -5,8 +5,8 @@
 //! (stall, local infeasibility).
 
 use super::augment::Aug;
+use super::restoration::STATIONARY_WINDOW;
 use super::state::{Certified, Iterate, Measures, Sqp};
-use super::termination::violations;
 use crate::observer::{IterationRecord, Observer};
 use crate::plan::{Plan, Status};
 use crate::problem::StageConstraints;
@@ -53,12 +53,17 @@ pub(super) struct Progress<const NX: usize, const NU: usize> {
     /// The latest line search that met a non-finite model output:
     /// (iteration, step, what).
     last_nonfinite: Option<(usize, usize, String)>,
+    /// In the restoration phase: the least violation so far, and the
+    /// iterations since it last fell by 0.1%.
+    best_viol: f64,
+    pub(super) since_best: usize,
 }
 
 impl<const NX: usize, const NU: usize> Progress<NX, NU> {
-    fn new() -> Self {
+    /// A phase's progress from iteration `iters` on.
+    pub(super) fn starting_at(iters: usize) -> Self {
         Self {
-            iters: 0,
+            iters,
             stall: 0,
             last_primal: f64::INFINITY,
             settled: 0,
@@ -68,6 +73,8 @@ impl<const NX: usize, const NU: usize> Progress<NX, NU> {
             polished_once: false,
             crawl: 0,
             last_nonfinite: None,
+            best_viol: f64::INFINITY,
+            since_best: 0,
         }
     }
 }
@@ -95,13 +102,21 @@ where
         backend: &mut dyn ConicBackend,
     ) -> Plan<NX, NU> {
         observer.init(self.lay.n, self.lay.rows);
-        let mut pr = Progress::new();
+        let mut pr = Progress::starting_at(0);
         if let Err(s) = self.eval_first() {
             return self.finish(s, 0, observer);
         }
         let mut status = loop {
             match self.iteration(&mut pr, observer, backend) {
                 Ok(()) | Err(Exit::Next) => {}
+                // Before "locally infeasible": the restoration phase, and
+                // from the feasible point it finds, a fresh optimality phase.
+                Err(Exit::Stop(s)) if self.restorable(&s) => {
+                    match self.restore_feasibility(&mut pr, observer, backend) {
+                        Ok(()) => pr = Progress::starting_at(pr.iters),
+                        Err(s) => break s,
+                    }
+                }
                 Err(Exit::Stop(s)) => break s,
             }
         };
@@ -116,7 +131,7 @@ where
 
     /// One iteration at an evaluated iterate: `Ok` once it has moved to the
     /// next (evaluated) iterate.
-    fn iteration(
+    pub(super) fn iteration(
         &mut self,
         pr: &mut Progress<NX, NU>,
         observer: &mut dyn Observer,
@@ -394,9 +409,7 @@ where
         }
         let status = match nonfinite {
             Some((step, what)) => Status::NonFiniteEvaluation { step, what },
-            None if self.meas.primal_inf > set.tol_primal => {
-                Status::LocallyInfeasible(violations(self.prob, &self.lay, &self.it))
-            }
+            None if self.meas.primal_inf > set.tol_primal => self.infeasible(),
             None => Status::LineSearchFailed,
         };
         Err(self.stop(status, rec, observer))
@@ -410,6 +423,20 @@ where
     /// kept meeting NaN or infinity).
     fn check_progress(&mut self, pr: &mut Progress<NX, NU>, slack: f64) -> Result<(), Exit> {
         let set = self.set;
+        // In the restoration phase the violation is the objective: when it
+        // no longer falls, the point is stationary for it.
+        if self.restoration.is_some() {
+            if self.meas.viol < (1.0 - 1e-3) * pr.best_viol {
+                pr.best_viol = self.meas.viol;
+                pr.since_best = 0;
+            } else {
+                pr.since_best += 1;
+            }
+            if pr.since_best >= STATIONARY_WINDOW {
+                let _ = self.eval_first();
+                return Err(Exit::Stop(self.infeasible()));
+            }
+        }
         if pr.settled >= STALL_ITERATIONS && !pr.restarted {
             // Once: restart the trust region and the regularisation, in
             // case they, not the problem, hold the iterate back.
@@ -440,7 +467,7 @@ where
                             step: *step,
                             what: what.clone(),
                         },
-                        _ => Status::LocallyInfeasible(violations(self.prob, &self.lay, &self.it)),
+                        _ => self.infeasible(),
                     };
                     let _ = self.eval_first();
                     return Err(Exit::Stop(status));

@@ -2,7 +2,7 @@
 //! rollouts of the line search, and the trust region on the controls.
 
 use super::iterate::Search;
-use super::rollout::{checked_covariance_step, measure};
+use super::rollout::checked_covariance_step;
 use super::state::{Iterate, Measures, Sqp};
 use crate::problem::StageConstraints;
 use std::time::Instant;
@@ -109,7 +109,7 @@ where
             it.prior[t] = prior;
             it.p[t] = post;
         }
-        let ms = measure(self.prob, l, &it);
+        let ms = self.measure_iterate(&it);
         if !ms.objective.is_finite() {
             return Err((l.k, "objective".into()));
         }

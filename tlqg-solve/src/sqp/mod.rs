@@ -19,6 +19,7 @@ mod convexify;
 mod derivatives;
 mod iterate;
 mod line_search;
+mod restoration;
 mod rollout;
 mod state;
 mod strategy;

@@ -5,6 +5,7 @@
 use super::InitialGuess;
 use super::convexify::Sweep;
 use super::derivatives::WindowMaps;
+use super::restoration::Proximity;
 use super::rollout::{measure, rollout_cov};
 use crate::error::SolveError;
 use crate::observer::{IterationRecord, Observer};
@@ -101,6 +102,10 @@ pub(crate) struct Sqp<'a, M, S, C, G, const NX: usize, const NU: usize> {
     pub(crate) aug_windows: Vec<DMatrix<f64>>,
     /// Where the stage vectors' entries sit in a window.
     pub(super) win_maps: WindowMaps,
+    /// The restoration phase's objective while it runs (see
+    /// `restoration.rs`), and the phases run so far.
+    pub(super) restoration: Option<Proximity<NU>>,
+    pub(super) restorations: usize,
     /// Whether the line search's trial controls follow the gains (the
     /// default) or move open loop.
     pub(crate) feedback_trials: bool,
@@ -161,6 +166,8 @@ where
                 d: (0..NX + NU).collect(),
             },
             feedback_trials: true,
+            restoration: None,
+            restorations: 0,
             gaps: 0.0,
             skip_aug: Vec::new(),
             radius: set.trust_region_init,

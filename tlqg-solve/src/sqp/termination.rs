@@ -5,7 +5,7 @@
 use super::rollout::measure;
 use super::state::{Iterate, Sqp};
 use crate::observer::Observer;
-use crate::plan::{Multipliers, Plan, Residuals, Status, Violation};
+use crate::plan::{Infeasibility, Multipliers, Plan, Residuals, Status, Violation};
 use crate::problem::{Problem, StageConstraints};
 use crate::settings::Settings;
 use crate::transcription::Layout;
@@ -152,12 +152,23 @@ where
             && h.len() >= INFEASIBLE_WINDOW
             && self.meas.primal_inf > 0.999 * h[h.len() - INFEASIBLE_WINDOW].primal_inf;
         if stuck && matches!(failure, Status::SubproblemFailed(_)) {
-            Status::LocallyInfeasible(violations(self.prob, &self.lay, &self.it))
+            self.infeasible()
         } else {
             failure
         }
     }
 
+    /// Local infeasibility at the current iterate, its violations listed
+    /// (the restoration phase adds its evidence).
+    pub(super) fn infeasible(&self) -> Status {
+        Status::LocallyInfeasible(Infeasibility {
+            violations: violations(self.prob, &self.lay, &self.it),
+            restoration: None,
+        })
+    }
+
+    /// The plan at the current iterate, with `status` and its residuals,
+    /// margins and multipliers recomputed.
     pub(super) fn finish(
         &mut self,
         status: Status,
@@ -198,6 +209,7 @@ where
             iterations,
             attempts: 1,
             total_iterations: iterations,
+            restorations: self.restorations,
             states: self.it.x.clone(),
             controls: self.it.u.clone(),
             covariances: self.it.p.clone(),
