@@ -192,7 +192,7 @@ impl<M: Dynamics<NX, NU>, S: Observation<NX>, const NX: usize, const NU: usize>
     }
 
     /// `A P+_{t-1} A^T + Q`, exactly symmetric (`Q` is symmetrised in `new`).
-    fn prior_from<D: Scalar>(
+    pub(crate) fn prior_from<D: Scalar>(
         &self,
         a: &SMatrix<D, NX, NX>,
         p_prev: &SMatrix<D, NX, NX>,
@@ -769,10 +769,10 @@ impl<M: Dynamics<NX, NU>, S: Observation<NX>, const NX: usize, const NU: usize> 
 /// [`CovarianceGradient`] with the model's derivatives lifted from
 /// [`StageTaylor`]: exact for `f64` and first-order duals only (how
 /// [`BeliefModel::covariance_step_hessian`] uses it).
-struct LiftedGradient<'a, M, S, const NX: usize, const NU: usize> {
-    model: &'a BeliefModel<M, S, NX, NU>,
-    lambda: &'a [f64],
-    taylor: &'a StageTaylor<NX, NU>,
+pub(crate) struct LiftedGradient<'a, M, S, const NX: usize, const NU: usize> {
+    pub(crate) model: &'a BeliefModel<M, S, NX, NU>,
+    pub(crate) lambda: &'a [f64],
+    pub(crate) taylor: &'a StageTaylor<NX, NU>,
 }
 
 impl<M: Dynamics<NX, NU>, S: Observation<NX>, const NX: usize, const NU: usize> VectorFunction
@@ -964,6 +964,18 @@ impl<const NX: usize, const NU: usize> StageTaylor<NX, NU> {
     /// The packed stage vector the derivatives were taken at.
     pub fn point(&self) -> &[f64] {
         &self.point
+    }
+
+    /// `A = df/dx` at the point.
+    pub(crate) fn state_jacobian_value(&self) -> SMatrix<f64, NX, NX> {
+        self.dynamics.jac
+    }
+
+    /// Measurement `i`'s gradient `dh_i/dx` and noise variance `Sigma_v,i`
+    /// at the point's `x_t`.
+    pub(crate) fn measurement_value(&self, i: usize) -> (SVector<f64, NX>, f64) {
+        let (h, (var, _, _)) = &self.sensor[i];
+        (h.grad, *var)
     }
 
     /// Where in `tapes` the valid record of these inputs is, if any.

@@ -351,6 +351,28 @@ where
     };
     let fd = fd_jacobian(|x, y| g.eval::<f64>(x, y), w, n, opts);
     out.push("covariance step: Hessian (lifted)", &hess, &fd);
+    // The planner's structured derivatives: the P+_{t-1} blocks in closed
+    // form, the rest by dual passes in the other directions only.
+    let fresh = model.stage_taylor(w);
+    let (mut sval, mut sjac) = (vec![0.0; m], DMatrix::zeros(m, n));
+    let mut ws = JacobianWorkspace::new();
+    model.covariance_step_jacobian_structured(&fresh, &mut sval, &mut sjac, &mut ws);
+    out.push(
+        "covariance step: Jacobian (structured) vs nested",
+        &sjac,
+        &jac,
+    );
+    let blocks = model.prior_blocks(&fresh);
+    let (mut sgrad, mut shess) = (vec![0.0; n], DMatrix::zeros(n, n));
+    model.covariance_step_hessian_structured(
+        &fresh, &blocks, &lambda, &mut sgrad, &mut shess, &mut ws,
+    );
+    out.push(
+        "covariance step: Hessian (structured) vs lifted",
+        &shess,
+        &hess,
+    );
+    out.push("covariance step: Hessian (structured)", &shess, &fd);
     out
 }
 

@@ -43,6 +43,7 @@
 #![allow(clippy::needless_range_loop)]
 
 mod belief;
+mod blocks;
 pub mod check;
 mod cost;
 mod dynamics;
@@ -55,6 +56,7 @@ pub use belief::{
     BeliefModel, BeliefTrajectory, CovarianceGradient, CovarianceStep, Noise, StageLayout,
     StageTaylor, Vjp, check_covariance, split_stage,
 };
+pub use blocks::{PriorBlocks, jacobian_except_prior};
 pub use cost::{
     BuiltinCost, Circle, ControlEffort, Cost, CostSum, ObstacleBarrier, Term, TraceCost, total_cost,
 };
