@@ -70,7 +70,7 @@ pub fn to_toml(obj: &Bound<'_, PyAny>, path: &str) -> Result<toml::Value, FieldE
     if let Ok(d) = obj.cast::<PyDict>() {
         let mut table = toml::Table::new();
         for (k, v) in d.iter() {
-            let key = key_of(&k).map_err(|m| err(m))?;
+            let key = key_of(&k).map_err(&err)?;
             let value = to_toml(&v, &join(path, &key))?;
             table.insert(key, value);
         }
@@ -97,7 +97,7 @@ pub fn to_toml(obj: &Bound<'_, PyAny>, path: &str) -> Result<toml::Value, FieldE
         for kv in items.iter() {
             let (k, v): (Bound<'_, PyAny>, Bound<'_, PyAny>) =
                 kv.extract().map_err(|e: PyErr| err(e.to_string()))?;
-            let key = key_of(&k).map_err(|m| err(m))?;
+            let key = key_of(&k).map_err(&err)?;
             let value = to_toml(&v, &join(path, &key))?;
             table.insert(key, value);
         }
@@ -150,7 +150,13 @@ pub fn table_to_py<'py>(py: Python<'py>, t: &toml::Table) -> PyResult<Bound<'py,
 }
 
 /// A `tlqg.ScenarioError` with its attributes (`line` None when 0).
-pub fn scenario_error(py: Python<'_>, source: &str, line: usize, field: &str, message: &str) -> PyErr {
+pub fn scenario_error(
+    py: Python<'_>,
+    source: &str,
+    line: usize,
+    field: &str,
+    message: &str,
+) -> PyErr {
     let text = if line > 0 {
         format!("{source}:{line}: {field}: {message}")
     } else {
@@ -180,7 +186,8 @@ pub fn int_arg(obj: &Bound<'_, PyAny>, name: &str, min: u64, max: u64) -> PyResu
             obj.get_type().name()?
         )));
     }
-    let out_of_range = || PyValueError::new_err(format!("{name} is {obj} (it must be in {min}..={max})"));
+    let out_of_range =
+        || PyValueError::new_err(format!("{name} is {obj} (it must be in {min}..={max})"));
     let v: i128 = obj.extract().map_err(|_| out_of_range())?;
     if v < min as i128 || v > max as i128 {
         return Err(out_of_range());
@@ -189,7 +196,11 @@ pub fn int_arg(obj: &Bound<'_, PyAny>, name: &str, min: u64, max: u64) -> PyResu
 }
 
 /// A numpy array of `shape` from row-major `data`.
-pub fn array<'py>(py: Python<'py>, shape: &[usize], data: Vec<f64>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+pub fn array<'py>(
+    py: Python<'py>,
+    shape: &[usize],
+    data: Vec<f64>,
+) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
     let a: ArrayD<f64> = Array::from_shape_vec(IxDyn(shape), data)
         .map_err(|e| PyValueError::new_err(format!("array of shape {shape:?}: {e}")))?;
     Ok(a.into_pyarray(py))

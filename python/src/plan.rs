@@ -10,7 +10,9 @@ use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyString, PyTuple};
 use rayon::prelude::*;
 use tlqg::scenario::{Built, Scenario};
-use tlqg::solve::{IpmBackend, Multipliers, Plan, Policy, Residuals, Status, TablePrinter, Timings};
+use tlqg::solve::{
+    IpmBackend, Multipliers, Plan, Policy, Residuals, Status, TablePrinter, Timings,
+};
 use tlqg_model::Dynamics;
 
 /// Constraint margins and KKT residuals of a plan (as `plan.json`'s).
@@ -144,15 +146,22 @@ fn status_kind(s: &Status) -> &'static str {
 
 impl PlanData {
     /// A solved plan of `b`, with the LQR gains from `b`'s weights.
-    pub fn new<M, const NX: usize, const NU: usize>(b: &Built<M, NX, NU>, plan: &Plan<NX, NU>) -> Self
+    pub fn new<M, const NX: usize, const NU: usize>(
+        b: &Built<M, NX, NU>,
+        plan: &Plan<NX, NU>,
+    ) -> Self
     where
         M: Dynamics<NX, NU>,
     {
-        let (gains, policy_error) =
-            match Policy::for_plan(b.problem.model().dynamics(), plan, &b.state_weight, &b.control_weight) {
-                Ok(p) => (Some(mats(&p.gains)), None),
-                Err(e) => (None, Some(e.to_string())),
-            };
+        let (gains, policy_error) = match Policy::for_plan(
+            b.problem.model().dynamics(),
+            plan,
+            &b.state_weight,
+            &b.control_weight,
+        ) {
+            Ok(p) => (Some(mats(&p.gains)), None),
+            Err(e) => (None, Some(e.to_string())),
+        };
         let r = &plan.residuals;
         let h = &plan.history;
         let t = &plan.timings;
@@ -204,7 +213,10 @@ impl PlanData {
     /// iteration log and the multipliers are left empty, and the status is
     /// `Converged` or `IterationLimit` after `converged` (execution does
     /// not read the status).
-    pub fn to_plan<M, const NX: usize, const NU: usize>(&self, b: &Built<M, NX, NU>) -> Result<Plan<NX, NU>, String>
+    pub fn to_plan<M, const NX: usize, const NU: usize>(
+        &self,
+        b: &Built<M, NX, NU>,
+    ) -> Result<Plan<NX, NU>, String>
     where
         M: Dynamics<NX, NU>,
     {
@@ -233,7 +245,11 @@ impl PlanData {
         let r = &self.residuals;
         let zones = r.zones;
         Ok(Plan {
-            status: if self.converged { Status::Converged } else { Status::IterationLimit },
+            status: if self.converged {
+                Status::Converged
+            } else {
+                Status::IterationLimit
+            },
             objective: self.objective,
             iterations: self.iterations,
             attempts: self.attempts,
@@ -251,7 +267,10 @@ impl PlanData {
                 keep_out_margin: if zones == 0 {
                     Vec::new()
                 } else {
-                    r.keep_out_margin.chunks_exact(k).map(<[f64]>::to_vec).collect()
+                    r.keep_out_margin
+                        .chunks_exact(k)
+                        .map(<[f64]>::to_vec)
+                        .collect()
                 },
                 keep_out_segment_margin: r.keep_out_segment_margin.clone(),
                 primal_inf: r.primal_inf,
@@ -271,12 +290,20 @@ impl PlanData {
 
 /// Solves `b`'s problem as `tlqg plan` does (with the iteration table on
 /// standard error when `verbose`).
-pub fn solve_built<M, const NX: usize, const NU: usize>(b: &Built<M, NX, NU>, verbose: bool) -> Result<PlanData, String>
+pub fn solve_built<M, const NX: usize, const NU: usize>(
+    b: &Built<M, NX, NU>,
+    verbose: bool,
+) -> Result<PlanData, String>
 where
     M: Dynamics<NX, NU> + Clone,
 {
     let plan = if verbose {
-        tlqg::solve::solve_observed(&b.problem, &b.solver, &mut TablePrinter::stderr(), &mut IpmBackend::default())
+        tlqg::solve::solve_observed(
+            &b.problem,
+            &b.solver,
+            &mut TablePrinter::stderr(),
+            &mut IpmBackend::default(),
+        )
     } else {
         tlqg::solve::solve(&b.problem, &b.solver)
     }
@@ -449,11 +476,21 @@ impl PyPlan {
         d.set_item("dynamics", r.dynamics)?;
         d.set_item("covariance", r.covariance)?;
         d.set_item("goal_margin", r.goal_margin)?;
-        d.set_item("control_margin", array(py, &[r.control_margin.len()], r.control_margin.clone())?)?;
-        d.set_item("keep_out_margin", array(py, &[r.zones, k], r.keep_out_margin.clone())?)?;
+        d.set_item(
+            "control_margin",
+            array(py, &[r.control_margin.len()], r.control_margin.clone())?,
+        )?;
+        d.set_item(
+            "keep_out_margin",
+            array(py, &[r.zones, k], r.keep_out_margin.clone())?,
+        )?;
         d.set_item(
             "keep_out_segment_margin",
-            array(py, &[r.keep_out_segment_margin.len()], r.keep_out_segment_margin.clone())?,
+            array(
+                py,
+                &[r.keep_out_segment_margin.len()],
+                r.keep_out_segment_margin.clone(),
+            )?,
         )?;
         d.set_item("primal_inf", r.primal_inf)?;
         d.set_item("dual_inf", r.dual_inf)?;
@@ -564,7 +601,11 @@ impl PyPlan {
                     let n = a.len()?;
                     array_data(&a, "control_margin", &[n])?
                 },
-                keep_out_margin: array_data(&item(&residuals, "keep_out_margin")?, "keep_out_margin", &[zones, k])?,
+                keep_out_margin: array_data(
+                    &item(&residuals, "keep_out_margin")?,
+                    "keep_out_margin",
+                    &[zones, k],
+                )?,
                 zones,
                 keep_out_segment_margin: array_data(&seg, "keep_out_segment_margin", &[zones])?,
                 primal_inf: get(&residuals, "primal_inf")?,
@@ -583,7 +624,9 @@ impl PyPlan {
         Ok(PyPlan { data })
     }
 
-    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyTuple>)> {
+    fn __reduce__<'py>(
+        slf: &Bound<'py, Self>,
+    ) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyTuple>)> {
         let py = slf.py();
         let ctor = py.get_type::<PyPlan>().getattr("_from_dict")?;
         Ok((ctor, PyTuple::new(py, [Self::to_dict(slf)?])?))
@@ -609,10 +652,18 @@ pub fn scenario_arg(py: Python<'_>, obj: Option<&Bound<'_, PyAny>>) -> PyResult<
     }
     let cls = py.get_type::<PyScenario>();
     if obj.is_instance_of::<PyDict>() {
-        return cls.call_method1("from_dict", (obj,))?.cast_into::<PyScenario>().map(|s| s.get().clone()).map_err(PyErr::from);
+        return cls
+            .call_method1("from_dict", (obj,))?
+            .cast_into::<PyScenario>()
+            .map(|s| s.get().clone())
+            .map_err(PyErr::from);
     }
     if obj.is_instance_of::<PyString>() || obj.hasattr("__fspath__")? {
-        return cls.call_method1("from_toml", (obj,))?.cast_into::<PyScenario>().map(|s| s.get().clone()).map_err(PyErr::from);
+        return cls
+            .call_method1("from_toml", (obj,))?
+            .cast_into::<PyScenario>()
+            .map(|s| s.get().clone())
+            .map_err(PyErr::from);
     }
     Err(PyTypeError::new_err(format!(
         "a scenario is a tlqg.Scenario, a dict, TOML text or a path, not {}",
@@ -652,7 +703,10 @@ pub fn plan_many(
     threads: Option<&Bound<'_, PyAny>>,
     settings: Option<&Bound<'_, PyDict>>,
 ) -> PyResult<Vec<PyPlan>> {
-    if scenarios.is_instance_of::<PyString>() || scenarios.is_instance_of::<PyDict>() || scenarios.cast::<PyScenario>().is_ok() {
+    if scenarios.is_instance_of::<PyString>()
+        || scenarios.is_instance_of::<PyDict>()
+        || scenarios.cast::<PyScenario>().is_ok()
+    {
         return Err(PyTypeError::new_err(
             "plan_many takes an iterable of scenarios (use plan for one)",
         ));
@@ -665,11 +719,10 @@ pub fn plan_many(
     for (i, s) in scenarios.try_iter()?.enumerate() {
         let s = scenario_arg(py, Some(&s?))
             .and_then(|s| s.with_settings(py, settings))
-            .map_err(|e| {
+            .inspect_err(|e| {
                 let msg = format!("scenarios[{i}]: {}", e.value(py));
                 // Keep the class (and the attributes) of the error.
                 let _ = e.value(py).setattr("args", PyTuple::new(py, [msg]).ok());
-                e
             })?;
         list.push((s.name(), s.inner));
     }
@@ -679,7 +732,11 @@ pub fn plan_many(
         .build()
         .map_err(|e| PyRuntimeError::new_err(format!("cannot start {threads} threads: {e}")))?;
     let results: Vec<Result<PlanData, String>> = py.detach(|| {
-        pool.install(|| list.par_iter().map(|(_, s)| solve_scenario(s, false)).collect())
+        pool.install(|| {
+            list.par_iter()
+                .map(|(_, s)| solve_scenario(s, false))
+                .collect()
+        })
     });
     let mut plans = Vec::with_capacity(results.len());
     for (i, r) in results.into_iter().enumerate() {

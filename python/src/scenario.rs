@@ -52,7 +52,8 @@ pub fn parse(py: Python<'_>, text: &str, source: &str, show_line: bool) -> PyRes
 /// A scenario from a TOML table made in Python (not from a file): written
 /// out and parsed, errors without lines.
 pub fn from_table(py: Python<'_>, table: toml::Table, source: &str) -> PyResult<PyScenario> {
-    let text = toml::to_string(&table).map_err(|e| scenario_error(py, source, 0, "scenario", &e.to_string()))?;
+    let text = toml::to_string(&table)
+        .map_err(|e| scenario_error(py, source, 0, "scenario", &e.to_string()))?;
     let mut s = parse(py, &text, source, false)?;
     s.table = table;
     Ok(s)
@@ -67,7 +68,11 @@ impl PyScenario {
     /// This scenario with `[solver]` fields set from `settings` (keyword
     /// arguments: `max_iter`, `max_time_s`, `tol_primal`, `tol_dual`,
     /// `tol_compl`, `multistart`), validated as in a file's `[solver]`.
-    pub fn with_settings(&self, py: Python<'_>, settings: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
+    pub fn with_settings(
+        &self,
+        py: Python<'_>,
+        settings: Option<&Bound<'_, PyDict>>,
+    ) -> PyResult<Self> {
         let Some(settings) = settings.filter(|s| !s.is_empty()) else {
             return Ok(self.clone());
         };
@@ -77,7 +82,13 @@ impl PyScenario {
             .or_insert_with(|| toml::Value::Table(toml::Table::new()));
         let Some(solver) = solver.as_table_mut() else {
             // Cannot happen: the scenario validated, so `solver` is a table.
-            return Err(scenario_error(py, SETTINGS_SOURCE, 0, "solver", "is not a table"));
+            return Err(scenario_error(
+                py,
+                SETTINGS_SOURCE,
+                0,
+                "solver",
+                "is not a table",
+            ));
         };
         for (k, v) in settings.iter() {
             let key: String = k.extract()?;
@@ -144,7 +155,11 @@ impl PyScenario {
         let path: PathBuf = source.extract().map_err(|_| {
             PyTypeError::new_err(format!(
                 "from_toml takes a path or TOML text, not {}",
-                source.get_type().name().map(|n| n.to_string()).unwrap_or_default()
+                source
+                    .get_type()
+                    .name()
+                    .map(|n| n.to_string())
+                    .unwrap_or_default()
             ))
         })?;
         let text = std::fs::read_to_string(&path).map_err(|e| {
@@ -167,9 +182,16 @@ impl PyScenario {
                 d.get_type().name()?
             )));
         }
-        let value = to_toml(d, "").map_err(|e| scenario_error(py, DICT_SOURCE, 0, &e.field, &e.message))?;
+        let value =
+            to_toml(d, "").map_err(|e| scenario_error(py, DICT_SOURCE, 0, &e.field, &e.message))?;
         let toml::Value::Table(table) = value else {
-            return Err(scenario_error(py, DICT_SOURCE, 0, "scenario", "is not a table"));
+            return Err(scenario_error(
+                py,
+                DICT_SOURCE,
+                0,
+                "scenario",
+                "is not a table",
+            ));
         };
         from_table(py, table, DICT_SOURCE)
     }
@@ -243,7 +265,9 @@ impl PyScenario {
         )
     }
 
-    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyTuple>)> {
+    fn __reduce__<'py>(
+        slf: &Bound<'py, Self>,
+    ) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyTuple>)> {
         let py = slf.py();
         let this = slf.get();
         let ctor = py.get_type::<PyScenario>().getattr("_from_text")?;

@@ -3,13 +3,16 @@
 
 use crate::convert::{array, int_arg, solve_error};
 use crate::plan::{PlanData, PyPlan, scenario_arg};
-use pyo3::exceptions::{PyRuntimeError, PyTypeError};
+use pyo3::exceptions::{PyRuntimeError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use rayon::prelude::*;
 use tlqg::scenario::{Built, MAX_RUNS};
 use tlqg::solve::{McSettings, McStats, Plan, Policy, ReplanRule, Run, SimSettings};
 use tlqg_model::Dynamics;
+
+/// Most memory a simulation may hold in runs (bytes).
+pub const MAX_SIMULATION_BYTES: usize = 16_000_000_000;
 
 /// Each run's trajectories, row-major.
 struct Trajectories {
@@ -43,8 +46,10 @@ impl Trajectories {
             entered_keep_out: Vec::new(),
         };
         for r in runs {
-            t.true_states.extend(r.true_states.iter().flat_map(|x| x.iter().copied()));
-            t.estimates.extend(r.beliefs.iter().flat_map(|b| b.mean.iter().copied()));
+            t.true_states
+                .extend(r.true_states.iter().flat_map(|x| x.iter().copied()));
+            t.estimates
+                .extend(r.beliefs.iter().flat_map(|b| b.mean.iter().copied()));
             for b in &r.beliefs {
                 for i in 0..NX {
                     for j in 0..NX {
@@ -52,7 +57,8 @@ impl Trajectories {
                     }
                 }
             }
-            t.controls.extend(r.controls.iter().flat_map(|u| u.iter().copied()));
+            t.controls
+                .extend(r.controls.iter().flat_map(|u| u.iter().copied()));
             t.reached_goal.push(r.reached_goal);
             t.terminal_distance.push(r.terminal_distance);
             t.rms_error.push(r.rms_error);
@@ -91,8 +97,13 @@ where
             (PlanData::new(b, &plan), plan)
         }
     };
-    let policy = Policy::for_plan(b.problem.model().dynamics(), &plan, &b.state_weight, &b.control_weight)
-        .map_err(|e| format!("the LQR policy around the plan: {e}"))?;
+    let policy = Policy::for_plan(
+        b.problem.model().dynamics(),
+        &plan,
+        &b.state_weight,
+        &b.control_weight,
+    )
+    .map_err(|e| format!("the LQR policy around the plan: {e}"))?;
     let replan = b.replan_threshold.map(|m| ReplanRule {
         mahalanobis: m,
         max_replans: 5,
@@ -101,7 +112,10 @@ where
     let settings = McSettings {
         runs: runs.unwrap_or(b.runs),
         seed: seed.unwrap_or(b.seed),
-        sim: SimSettings { replan, kicks: vec![] },
+        sim: SimSettings {
+            replan,
+            kicks: vec![],
+        },
     };
     let (stats, traj) = if trajectories {
         // monte_carlo's runs (the same seeds), kept.
@@ -118,9 +132,13 @@ where
             })
             .collect::<Result<_, _>>()
             .map_err(|e| e.to_string())?;
-        (tlqg::solve::summarise(&all, plan.objective), Some(Trajectories::new(&all)))
+        (
+            tlqg::solve::summarise(&all, plan.objective),
+            Some(Trajectories::new(&all)),
+        )
     } else {
-        let st = tlqg::solve::monte_carlo(&b.problem, &plan, &policy, &settings).map_err(|e| e.to_string())?;
+        let st = tlqg::solve::monte_carlo(&b.problem, &plan, &policy, &settings)
+            .map_err(|e| e.to_string())?;
         (st, None)
     };
     Ok(Outcome {
@@ -184,6 +202,20 @@ pub fn simulate<'py>(
                 .map_err(|e| PyRuntimeError::new_err(format!("cannot start {n} threads: {e}")))
         })
         .transpose()?;
+    // Every run is kept in memory until the statistics are summed: refuse
+    // what would exhaust it rather than abort the interpreter.
+    let (_, nx, nu) = s.dims();
+    let k = s.horizon();
+    let n = runs.unwrap_or_else(|| crate::with_built!(&s.inner, |b| b.runs));
+    let per_run = ((k + 1) * (2 * nx + nx * nx) + k * nu) * 8 * if trajectories { 2 } else { 1 };
+    let bytes = n.saturating_mul(per_run);
+    if bytes > MAX_SIMULATION_BYTES {
+        return Err(PyValueError::new_err(format!(
+            "runs: {n} runs of {k} steps would hold {:.1} GB of trajectories (at most {} GB): simulate fewer runs at a time",
+            bytes as f64 / 1e9,
+            MAX_SIMULATION_BYTES / 1_000_000_000
+        )));
+    }
     let inner = s.inner;
     let out = py
         .detach(|| {
@@ -220,16 +252,28 @@ pub fn simulate<'py>(
     d.set_item("replans_mean", st.replans_mean)?;
     d.set_item("estimation_error", st.estimation_error)?;
     d.set_item("costs", array(py, &[st.costs.len()], st.costs.clone())?)?;
-    d.set_item("max_deviations", array(py, &[st.max_deviations.len()], st.max_deviations.clone())?)?;
+    d.set_item(
+        "max_deviations",
+        array(py, &[st.max_deviations.len()], st.max_deviations.clone())?,
+    )?;
     if let Some(t) = out.trajectories {
         let (n, k, nx, nu) = (out.runs, out.k, out.nx, out.nu);
         d.set_item("true_states", array(py, &[n, k + 1, nx], t.true_states)?)?;
         d.set_item("estimates", array(py, &[n, k + 1, nx], t.estimates)?)?;
-        d.set_item("estimate_covariances", array(py, &[n, k + 1, nx, nx], t.estimate_covariances)?)?;
+        d.set_item(
+            "estimate_covariances",
+            array(py, &[n, k + 1, nx, nx], t.estimate_covariances)?,
+        )?;
         d.set_item("controls", array(py, &[n, k, nu], t.controls)?)?;
         let np = py.import("numpy")?;
-        d.set_item("reached_goal", np.call_method1("array", (t.reached_goal, "bool"))?)?;
-        d.set_item("entered_keep_out", np.call_method1("array", (t.entered_keep_out, "bool"))?)?;
+        d.set_item(
+            "reached_goal",
+            np.call_method1("array", (t.reached_goal, "bool"))?,
+        )?;
+        d.set_item(
+            "entered_keep_out",
+            np.call_method1("array", (t.entered_keep_out, "bool"))?,
+        )?;
         d.set_item("terminal_distance", array(py, &[n], t.terminal_distance)?)?;
         d.set_item("rms_error", array(py, &[n], t.rms_error)?)?;
         d.set_item("replans", np.call_method1("array", (t.replans, "int64"))?)?;

@@ -106,6 +106,9 @@ def test_bad_simulation_arguments(plan):
         tlqg.simulate(None, plan, runs=5, seed=-1)
     with pytest.raises(TypeError):
         tlqg.simulate(None, plan, runs=5.0)
+    # Allowed by the file format, but more runs than memory holds: refused up front.
+    with pytest.raises(ValueError, match="GB"):
+        tlqg.simulate(None, plan, runs=tlqg.MAX_RUNS)
     with pytest.raises(TypeError):
         tlqg.simulate(None, "plan")
     other = tlqg.Scenario().to_dict()
