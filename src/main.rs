@@ -11,8 +11,8 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use tlqg::scenario::{self, Built, Scenario, ScenarioError};
 use tlqg::solve::{
-    IpmBackend, McSettings, Plan, Policy, ReplanRule, SimSettings, TablePrinter,
-    monte_carlo_observed, solve, solve_observed,
+    IpmBackend, McSettings, Plan, Policy, SimSettings, TablePrinter, monte_carlo_observed, solve,
+    solve_observed,
 };
 use tlqg_model::Dynamics;
 
@@ -358,12 +358,7 @@ where
     M: Dynamics<NX, NU> + Clone,
 {
     let plan = plan_of(b, verbose)?;
-    let policy = Policy::for_plan(
-        b.problem.model().dynamics(),
-        &plan,
-        &b.state_weight,
-        &b.control_weight,
-    )?;
+    let policy = b.policy(&plan)?;
     let path = write(out, "plan.json", &plan_json(b, &plan, &policy))?;
     let (scene, idx) = scene_of(b);
     let (ix, iy) = idx;
@@ -414,17 +409,7 @@ where
     let seed = seed.unwrap_or(b.seed);
     let plan = plan_of(b, false)?;
     summary(&b.name, &plan, b.problem.keep_out());
-    let policy = Policy::for_plan(
-        b.problem.model().dynamics(),
-        &plan,
-        &b.state_weight,
-        &b.control_weight,
-    )?;
-    let replan = b.replan_threshold.map(|m| ReplanRule {
-        mahalanobis: m,
-        max_replans: 5,
-        solver: b.solver.clone(),
-    });
+    let policy = b.policy(&plan)?;
     // Drawn on stderr only when it is a terminal (indicatif hides it otherwise).
     let bar = indicatif::ProgressBar::new(runs as u64).with_style(
         indicatif::ProgressStyle::with_template(
@@ -439,10 +424,7 @@ where
         &McSettings {
             runs,
             seed,
-            sim: SimSettings {
-                replan,
-                kicks: vec![],
-            },
+            sim: b.sim_settings(),
         },
         &|| bar.inc(1),
     );
@@ -652,12 +634,7 @@ where
 /// (the commands are generic over the model; the dispatch happens once here).
 macro_rules! for_model {
     ($scenario:expr, $f:ident($($arg:expr),*)) => {
-        match $scenario {
-            Scenario::Unicycle(b) => $f(&b $(, $arg)*),
-            Scenario::Bicycle(b) => $f(&b $(, $arg)*),
-            Scenario::Point(b) => $f(&b $(, $arg)*),
-            Scenario::DoubleIntegrator(b) => $f(&b $(, $arg)*),
-        }
+        tlqg::with_built!($scenario, |b| $f(&b $(, $arg)*))
     };
 }
 

@@ -12,7 +12,9 @@ use tlqg_model::{
     Bicycle, BuiltinCost, Composite, CostSum, DoubleIntegrator, Dynamics, ModelError, Noise,
     Observation, Point, PositionSensor, RangeBearing, Scalar, Unicycle,
 };
-use tlqg_solve::{NoConstraints, Problem, Settings, SolveError};
+use tlqg_solve::{
+    NoConstraints, Plan, Policy, Problem, ReplanRule, Settings, SimSettings, SolveError,
+};
 
 /// Largest `task.horizon` a scenario file may ask for (the library itself
 /// has no such limit; memory grows by about 50 kB per step on paper-car).
@@ -232,6 +234,57 @@ pub struct Built<M, const NX: usize, const NU: usize> {
     pub seed: u64,
     /// Replanning threshold (Mahalanobis), if any.
     pub replan_threshold: Option<f64>,
+}
+
+/// Most replans per closed-loop run when `simulation.replan_threshold` is set.
+pub const MAX_REPLANS: usize = 5;
+
+impl<M: Dynamics<NX, NU>, const NX: usize, const NU: usize> Built<M, NX, NU> {
+    /// The LQR policy around `plan` with the scenario's weights `W_x`
+    /// (`policy.state_weight`) and `W_u` (`task.control_weight`).
+    pub fn policy(&self, plan: &Plan<NX, NU>) -> Result<Policy<NX, NU>, SolveError> {
+        Policy::for_plan(
+            self.problem.model().dynamics(),
+            plan,
+            &self.state_weight,
+            &self.control_weight,
+        )
+    }
+
+    /// The closed loop's settings: replanning when
+    /// `simulation.replan_threshold` is set (at most [`MAX_REPLANS`] per
+    /// run, with the scenario's solver settings), no kicks.
+    pub fn sim_settings(&self) -> SimSettings<NX> {
+        SimSettings {
+            replan: self.replan_threshold.map(|m| ReplanRule {
+                mahalanobis: m,
+                max_replans: MAX_REPLANS,
+                solver: self.solver.clone(),
+            }),
+            kicks: vec![],
+        }
+    }
+}
+
+/// Evaluates `$body` with `$b` bound to the [`Built`] inside a
+/// [`Scenario`], whatever its model kind: the one place that lists the
+/// kinds for code generic over `Built<M, NX, NU>` (the CLI, the Python
+/// bindings).
+///
+/// ```
+/// let s = tlqg::scenario::parse(tlqg::scenario::PAPER_CAR, "paper").unwrap();
+/// assert_eq!(tlqg::with_built!(&s, |b| b.problem.horizon()), 40);
+/// ```
+#[macro_export]
+macro_rules! with_built {
+    ($scenario:expr, |$b:ident| $body:expr) => {
+        match $scenario {
+            $crate::scenario::Scenario::Unicycle($b) => $body,
+            $crate::scenario::Scenario::Bicycle($b) => $body,
+            $crate::scenario::Scenario::Point($b) => $body,
+            $crate::scenario::Scenario::DoubleIntegrator($b) => $body,
+        }
+    };
 }
 
 /// Parses and validates a scenario; `source_name` names it in errors.

@@ -10,7 +10,10 @@
 //!
 //! Every array crosses as a numpy array of dynamic shape, so the number of
 //! states and controls comes from the scenario; the dispatch over the
-//! scenario's model kinds is one line per kind in [`with_built`].
+//! scenario's model kinds is `tlqg::with_built!`, shared with the CLI (a
+//! new model kind of `tlqg::scenario::Scenario` needs nothing here).
+
+#![warn(missing_docs)]
 
 pub mod convert;
 pub mod plan;
@@ -32,21 +35,6 @@ pyo3::create_exception!(
     pyo3::exceptions::PyValueError,
     "A solve or a simulation that could not run on a valid scenario (for instance a plan that does not fit the scenario, or a model that is not finite at the initial guess). A solve that runs but does not converge is not an error: its Plan says so in `status`."
 );
-
-/// Calls `$body` with `$b` bound to the scenario's `Built<M, NX, NU>`,
-/// whatever its model kind: the one place that lists the kinds (a new
-/// kind of `tlqg::scenario::Scenario` is one more line here).
-#[macro_export]
-macro_rules! with_built {
-    ($scenario:expr, |$b:ident| $body:expr) => {
-        match $scenario {
-            tlqg::scenario::Scenario::Unicycle($b) => $body,
-            tlqg::scenario::Scenario::Bicycle($b) => $body,
-            tlqg::scenario::Scenario::Point($b) => $body,
-            tlqg::scenario::Scenario::DoubleIntegrator($b) => $body,
-        }
-    };
-}
 
 /// The extension module `tlqg._tlqg` (re-exported by the `tlqg` package).
 #[pymodule]

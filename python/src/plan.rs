@@ -10,9 +10,7 @@ use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyString, PyTuple};
 use rayon::prelude::*;
 use tlqg::scenario::{Built, Scenario};
-use tlqg::solve::{
-    IpmBackend, Multipliers, Plan, Policy, Residuals, Status, TablePrinter, Timings,
-};
+use tlqg::solve::{IpmBackend, Multipliers, Plan, Residuals, Status, TablePrinter, Timings};
 use tlqg_model::Dynamics;
 
 /// Constraint margins and KKT residuals of a plan (as `plan.json`'s).
@@ -153,12 +151,7 @@ impl PlanData {
     where
         M: Dynamics<NX, NU>,
     {
-        let (gains, policy_error) = match Policy::for_plan(
-            b.problem.model().dynamics(),
-            plan,
-            &b.state_weight,
-            &b.control_weight,
-        ) {
+        let (gains, policy_error) = match b.policy(plan) {
             Ok(p) => (Some(mats(&p.gains)), None),
             Err(e) => (None, Some(e.to_string())),
         };
@@ -313,7 +306,7 @@ where
 
 /// Solves a scenario (any model kind).
 pub fn solve_scenario(s: &Scenario, verbose: bool) -> Result<PlanData, String> {
-    crate::with_built!(s, |b| solve_built(b, verbose))
+    tlqg::with_built!(s, |b| solve_built(b, verbose))
 }
 
 /// A plan: the nominal trajectory, its covariances, the LQR gains, how

@@ -108,17 +108,17 @@ impl PyScenario {
         ) -> (String, usize, usize) {
             (b.problem.model().dynamics().name().to_string(), NX, NU)
         }
-        crate::with_built!(&self.inner, |b| of(b))
+        tlqg::with_built!(&self.inner, |b| of(b))
     }
 
     /// The scenario's name.
     pub fn name(&self) -> String {
-        crate::with_built!(&self.inner, |b| b.name.clone())
+        tlqg::with_built!(&self.inner, |b| b.name.clone())
     }
 
     /// Horizon `K`.
     pub fn horizon(&self) -> usize {
-        crate::with_built!(&self.inner, |b| b.problem.horizon())
+        tlqg::with_built!(&self.inner, |b| b.problem.horizon())
     }
 }
 

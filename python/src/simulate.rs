@@ -8,7 +8,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use rayon::prelude::*;
 use tlqg::scenario::{Built, MAX_RUNS};
-use tlqg::solve::{McSettings, McStats, Plan, Policy, ReplanRule, Run, SimSettings};
+use tlqg::solve::{McSettings, McStats, Plan, Run};
 use tlqg_model::Dynamics;
 
 /// Most memory a simulation may hold in runs (bytes).
@@ -97,25 +97,13 @@ where
             (PlanData::new(b, &plan), plan)
         }
     };
-    let policy = Policy::for_plan(
-        b.problem.model().dynamics(),
-        &plan,
-        &b.state_weight,
-        &b.control_weight,
-    )
-    .map_err(|e| format!("the LQR policy around the plan: {e}"))?;
-    let replan = b.replan_threshold.map(|m| ReplanRule {
-        mahalanobis: m,
-        max_replans: 5,
-        solver: b.solver.clone(),
-    });
+    let policy = b
+        .policy(&plan)
+        .map_err(|e| format!("the LQR policy around the plan: {e}"))?;
     let settings = McSettings {
         runs: runs.unwrap_or(b.runs),
         seed: seed.unwrap_or(b.seed),
-        sim: SimSettings {
-            replan,
-            kicks: vec![],
-        },
+        sim: b.sim_settings(),
     };
     let (stats, traj) = if trajectories {
         // monte_carlo's runs (the same seeds), kept.
@@ -206,7 +194,7 @@ pub fn simulate<'py>(
     // what would exhaust it rather than abort the interpreter.
     let (_, nx, nu) = s.dims();
     let k = s.horizon();
-    let n = runs.unwrap_or_else(|| crate::with_built!(&s.inner, |b| b.runs));
+    let n = runs.unwrap_or(tlqg::with_built!(&s.inner, |b| b.runs));
     let per_run = ((k + 1) * (2 * nx + nx * nx) + k * nu) * 8 * if trajectories { 2 } else { 1 };
     let bytes = n.saturating_mul(per_run);
     if bytes > MAX_SIMULATION_BYTES {
@@ -220,7 +208,7 @@ pub fn simulate<'py>(
     let out = py
         .detach(|| {
             let go = || {
-                crate::with_built!(&inner, |b| simulate_built(
+                tlqg::with_built!(&inner, |b| simulate_built(
                     b,
                     given.as_ref(),
                     runs,

@@ -1,14 +1,26 @@
 """Type stubs of the extension module ``tlqg._tlqg`` (built from python/src)."""
 
 import os
-from typing import Any, Dict, Iterable, List, Mapping, Optional, Union
+from typing import Any, Dict, Iterable, List, Mapping, Optional, Union, final
 
 import numpy as np
 import numpy.typing as npt
 
 from ._objective import Objective
 
-FloatArray = npt.NDArray[np.float64]
+_FloatArray = npt.NDArray[np.float64]
+
+__all__ = [
+    "MAX_RUNS",
+    "PAPER_CAR_TOML",
+    "Plan",
+    "Scenario",
+    "ScenarioError",
+    "SolveError",
+    "plan",
+    "plan_many",
+    "simulate",
+]
 
 #: The paper's scenario (``scenarios/paper_car.toml``) as TOML text.
 PAPER_CAR_TOML: str
@@ -30,8 +42,9 @@ class ScenarioError(ValueError):
 class SolveError(ValueError):
     """A solve or simulation that could not run on a valid scenario."""
 
-ScenarioLike = Union["Scenario", Mapping[str, Any], str, "os.PathLike[str]"]
+_ScenarioLike = Union["Scenario", Mapping[str, Any], str, "os.PathLike[str]"]
 
+@final
 class Scenario:
     """A validated scenario (the repository's ``docs/scenario.md``).
     ``Scenario()`` is the paper's (paper-car). Pickles as its TOML text."""
@@ -64,8 +77,9 @@ class Scenario:
     def horizon(self) -> int: ...
     @property
     def source(self) -> str: ...
-    def __eq__(self, other: object) -> bool: ...
+    def __eq__(self, other: object, /) -> bool: ...
 
+@final
 class Plan:
     """A plan (whatever the solver's status). Arrays are numpy copies.
     Pickles as :meth:`to_dict`."""
@@ -105,19 +119,19 @@ class Plan:
     @property
     def nu(self) -> int: ...
     @property
-    def states(self) -> FloatArray:
+    def states(self) -> _FloatArray:
         """(K+1, nx)."""
     @property
-    def controls(self) -> FloatArray:
+    def controls(self) -> _FloatArray:
         """(K, nu)."""
     @property
-    def covariances(self) -> FloatArray:
+    def covariances(self) -> _FloatArray:
         """(K+1, nx, nx) posterior covariances ``P+``."""
     @property
-    def priors(self) -> FloatArray:
+    def priors(self) -> _FloatArray:
         """(K+1, nx, nx) prior covariances ``P-``."""
     @property
-    def gains(self) -> Optional[FloatArray]:
+    def gains(self) -> Optional[_FloatArray]:
         """(K, nu, nx) LQR gains, None if the policy could not be formed."""
     @property
     def policy_error(self) -> Optional[str]: ...
@@ -127,14 +141,14 @@ class Plan:
         ``control_margin`` (K,), ``keep_out_margin`` (zones, K),
         ``keep_out_segment_margin`` (zones,), ``primal_inf``, ``dual_inf``, ``compl``."""
     @property
-    def history(self) -> Dict[str, FloatArray]:
+    def history(self) -> Dict[str, _FloatArray]:
         """Per iteration: ``objective``, ``primal_inf``, ``dual_inf``, ``compl``, ``step``, ``time_s``."""
     def to_dict(self) -> Dict[str, Any]: ...
     @staticmethod
     def _from_dict(d: Mapping[str, Any]) -> Plan: ...
 
 def plan(
-    scenario: Optional[ScenarioLike] = None,
+    scenario: Optional[_ScenarioLike] = None,
     *,
     verbose: bool = False,
     max_iter: int = ...,
@@ -148,7 +162,7 @@ def plan(
     ``[solver]`` fields, validated as in a file (ScenarioError)."""
 
 def plan_many(
-    scenarios: Iterable[ScenarioLike],
+    scenarios: Iterable[_ScenarioLike],
     threads: Optional[int] = None,
     *,
     max_iter: int = ...,
@@ -162,7 +176,7 @@ def plan_many(
     with the GIL released; the same plans as :func:`plan`, in order."""
 
 def simulate(
-    scenario: Optional[ScenarioLike] = None,
+    scenario: Optional[_ScenarioLike] = None,
     plan: Optional[Plan] = None,
     *,
     runs: Optional[int] = None,

@@ -9,15 +9,18 @@ Ray task runs :func:`plan_table` on a batch, so the workers need only
 
 from __future__ import annotations
 
-from typing import Any, Iterable, Mapping, Optional, Sequence, Union
+from typing import TYPE_CHECKING, Any, Iterable, Mapping, Optional, Sequence, Union
 
 from . import _tlqg
 from ._tlqg import Plan, Scenario
 
+if TYPE_CHECKING:
+    import pyarrow
+
 ScenarioLike = Union[Scenario, Mapping[str, Any], str]
 
 
-def schema() -> "pyarrow.Schema":  # noqa: F821 - pyarrow is imported lazily
+def schema() -> "pyarrow.Schema":
     """The Arrow schema of :func:`plan_table`'s rows."""
     import pyarrow as pa
 
@@ -107,7 +110,7 @@ def plan_table(
     indices: Optional[Sequence[int]] = None,
     threads: Optional[int] = None,
     **settings: Any,
-) -> "pyarrow.Table":  # noqa: F821
+) -> "pyarrow.Table":
     """Plans ``scenarios`` with :func:`tlqg.plan_many` (``threads``,
     ``settings`` as there) and returns one row per plan, in order;
     ``indices`` (default ``0, 1, ...``) fill the ``index`` column."""
