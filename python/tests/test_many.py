@@ -97,9 +97,11 @@ def test_plan_many_releases_the_interpreter(scenarios):
     t.join()
     elapsed = time.perf_counter() - t0
     assert len(plans) == 2 * len(scenarios)
-    # A tick every millisecond or so while the solves ran (several hundred
-    # milliseconds even in a release build): with the GIL held there would be none.
-    assert elapsed > 0.2 and ticks > 0.25 * elapsed / 0.001, (ticks, elapsed)
+    # The solves take several hundred milliseconds even in a release build.
+    # With the GIL held this thread could not tick at all while they ran;
+    # released, it ticks about every millisecond (every 25 ms is asked, for
+    # a loaded machine).
+    assert elapsed > 0.2 and ticks > elapsed / 0.025, (ticks, elapsed)
 
 
 def test_plans_pickle(sequential):
