@@ -184,7 +184,9 @@ def simulate(
     trajectories: bool = False,
     threads: Optional[int] = None,
 ) -> Dict[str, Any]:
-    """Monte Carlo of the closed loop: ``tlqg simulate``'s statistics, ``costs``
+    """Monte Carlo of the closed loop (planning first unless ``plan`` is
+    given: a Plan of this scenario, whose model kind, horizon and start are
+    checked; SolveError otherwise): ``tlqg simulate``'s statistics, ``costs``
     and ``max_deviations`` per run, the ``plan``; with ``trajectories=True``
     also ``true_states`` (runs, K+1, nx), ``estimates`` (runs, K+1, nx),
     ``estimate_covariances`` (runs, K+1, nx, nx), ``controls`` (runs, K, nu),
