@@ -77,6 +77,8 @@ pub struct PlanData {
     pub attempts: usize,
     /// SQP iterations over all attempts.
     pub total_iterations: usize,
+    /// Feasibility restoration phases of the attempt that gave the plan.
+    pub restorations: usize,
     /// Seconds: total, evaluation, subproblem, line search.
     pub timings: [f64; 4],
     /// States.
@@ -168,6 +170,7 @@ impl PlanData {
             iterations: plan.iterations,
             attempts: plan.attempts,
             total_iterations: plan.total_iterations,
+            restorations: plan.restorations,
             timings: [t.total, t.evaluation, t.subproblem, t.line_search],
             nx: NX,
             nu: NU,
@@ -247,6 +250,7 @@ impl PlanData {
             iterations: self.iterations,
             attempts: self.attempts,
             total_iterations: self.total_iterations,
+            restorations: self.restorations,
             states,
             controls: from_rows::<NU>(&self.controls),
             covariances: from_mats::<NX, NX>(&self.covariances),
@@ -379,6 +383,11 @@ impl PyPlan {
     #[getter]
     fn attempts(&self) -> usize {
         self.data.attempts
+    }
+    /// Feasibility restoration phases of the attempt that gave the plan.
+    #[getter]
+    fn restorations(&self) -> usize {
+        self.data.restorations
     }
     /// SQP iterations over all starts.
     #[getter]
@@ -525,6 +534,7 @@ impl PyPlan {
             "iterations",
             "attempts",
             "total_iterations",
+            "restorations",
             "timings",
             "horizon",
             "nx",
@@ -568,6 +578,7 @@ impl PyPlan {
             iterations: get(d, "iterations")?,
             attempts: get(d, "attempts")?,
             total_iterations: get(d, "total_iterations")?,
+            restorations: get(d, "restorations")?,
             timings: [
                 get(&timings, "total")?,
                 get(&timings, "evaluation")?,

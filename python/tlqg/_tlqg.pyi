@@ -106,6 +106,9 @@ class Plan:
     @property
     def attempts(self) -> int: ...
     @property
+    def restorations(self) -> int:
+        """Feasibility restoration phases of the attempt that gave the plan."""
+    @property
     def total_iterations(self) -> int: ...
     @property
     def solve_time(self) -> float: ...

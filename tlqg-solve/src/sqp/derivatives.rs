@@ -13,7 +13,7 @@ use std::time::Instant;
 use tlqg_ad::{hessian_weighted, jacobian};
 use tlqg_model::check::DynamicsFn;
 use tlqg_model::sym::{pack, sym_len};
-use tlqg_model::{Cost, Dynamics, Observation};
+use tlqg_model::{Cost, Dynamics, Observation, jacobian_except_prior};
 
 /// Window positions (see [`Layout::wmap`] and [`Layout::vmap`]) of the
 /// entries of the stage vector `w` (`w`), of the cost and constraint
@@ -98,13 +98,34 @@ where
                     None => self.taylors.push(prob.model.stage_taylor(&c.w)),
                 }
             }
-            jacobian(
-                &StageFn::new(&prob.model, self.taylors.get(t - 1)),
-                &c.w,
-                &mut c.sval,
-                &mut c.sjac,
-                &mut self.jws,
-            );
+            match self.taylors.get(t - 1) {
+                // The covariance rows' P+_{t-1} columns in closed form,
+                // the other columns by dual passes in their directions
+                // only (the dynamics' P columns stay zero).
+                Some(tay) => {
+                    jacobian_except_prior::<_, NX, NU>(
+                        &StageFn::new(&prob.model, Some(tay)),
+                        &c.w,
+                        &mut c.sval,
+                        &mut c.sjac,
+                        &mut self.jws,
+                    );
+                    let blocks = prob.model.prior_blocks(tay);
+                    let (sj, p0) = (&mut c.sjac, NX + NU);
+                    blocks.jacobian_into(|r, col, v| sj[(NX + r, p0 + col)] = v);
+                    match self.prior.get_mut(t - 1) {
+                        Some(b) => *b = blocks,
+                        None => self.prior.push(blocks),
+                    }
+                }
+                None => jacobian(
+                    &StageFn::new(&prob.model, None),
+                    &c.w,
+                    &mut c.sval,
+                    &mut c.sjac,
+                    &mut self.jws,
+                ),
+            }
             jacobian(
                 &ObjFn { p: prob, t },
                 &c.v,
@@ -182,8 +203,9 @@ where
             *v = -self.y[l.cov_row(t) + i];
         }
         debug_assert_eq!(self.taylors[t - 1].point(), &c.w[..]);
-        prob.model.covariance_step_hessian_at(
+        prob.model.covariance_step_hessian_structured(
             &self.taylors[t - 1],
+            &self.prior[t - 1],
             wc,
             &mut c.cgrad,
             &mut c.shess,

@@ -18,7 +18,7 @@ use nalgebra::{DMatrix, SMatrix, SVector};
 use std::time::Instant;
 use tlqg_ad::{HessianWorkspace, JacobianWorkspace};
 use tlqg_model::sym::sym_len;
-use tlqg_model::{Cost, Dynamics, ModelError, Observation, StageTaylor};
+use tlqg_model::{Cost, Dynamics, ModelError, Observation, PriorBlocks, StageTaylor};
 
 /// The primal iterate: states and controls are free, covariances always
 /// the exact recursion of the states and controls.
@@ -76,6 +76,9 @@ pub(crate) struct Sqp<'a, M, S, C, G, const NX: usize, const NU: usize> {
     /// Every stage's model derivatives at the iterate (from
     /// [`Sqp::eval_first`]; the Hessians reuse them).
     pub(crate) taylors: Vec<StageTaylor<NX, NU>>,
+    /// Every stage's closed-form `P+_{t-1}` blocks of the covariance step
+    /// at the iterate (with the model's derivatives in `taylors`).
+    pub(crate) prior: Vec<PriorBlocks<NX>>,
     pub(crate) jws: JacobianWorkspace,
     pub(crate) hws: HessianWorkspace,
     pub(crate) penalty: f64,
@@ -151,6 +154,7 @@ where
             meas: Measures::default(),
             stages,
             taylors: Vec::new(),
+            prior: Vec::new(),
             jws: JacobianWorkspace::new(),
             hws: HessianWorkspace::new(),
             penalty: set.penalty_init,
