@@ -120,6 +120,8 @@ def main(argv=None) -> int:
     p.add_argument(
         "--wait-quiet", type=float, default=60.0, help="seconds to wait for idle cores before a retry (default 60)"
     )
+    p.add_argument("--markdown", help="write the table into this file's `python` section (docs/benchmarks.md)")
+    p.add_argument("--readme", help="write one line into this file's `results-python` section (README.md)")
     a = p.parse_args(argv)
     cores = a.cores
     print(f"tlqg {tlqg.__version__}; {a.n} paper-car variants; {cores} cores; load average {os.getloadavg()[0]:.2f}")
@@ -204,6 +206,35 @@ def main(argv=None) -> int:
     if a.json:
         with open(a.json, "w") as f:
             json.dump(res, f, indent=2)
+    if a.markdown or a.readme:
+        root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+        sys.path.insert(0, os.path.join(root, "benches", "peers"))
+        from mdsection import header, write_section
+
+        command = "python python/examples/throughput.py " + " ".join(argv if argv is not None else sys.argv[1:])
+        rows = ["| how | seconds (median) | plans/s | speedup over 1 thread |", "|---|---:|---:|---:|"]
+        for name, key in (
+            ("plan_many, 1 thread", "single_thread"),
+            (f"plan_many, {cores} threads", "plan_many"),
+            (f"Ray, {cores} CPUs, {a.batch_size} plans/task", "ray"),
+        ):
+            e = res[key]
+            rows.append(f"| {name} | {e['seconds']:.2f} | {e['plans_per_s']:.1f} | {e['speedup']:.2f}x |")
+        ov = (
+            f"Ray's overhead: `ray.init` {t_init:.2f} s once, {1e3 * per_task:.2f} ms per task, "
+            f"{100 * (tr / tc - 1):+.1f}% time against `plan_many` on the same {cores} cores."
+        )
+        body = [header(command), "", f"{n} paper-car variants (`ray_sweep.variants`), "
+                f"{res['converged']} converged, mean solve {1e3 * res['mean_solve_time_s']:.0f} ms.", ""] + rows + ["", ov]
+        if a.markdown:
+            write_section(a.markdown, "python", "\n".join(body))
+        if a.readme:
+            short = (f"Batch planning from Python (`python python/examples/throughput.py`, {n} paper-car variants): "
+                     f"{res['single_thread']['plans_per_s']:.1f} plans/s on one thread, "
+                     f"{res['plan_many']['plans_per_s']:.1f} with `plan_many` on {cores} "
+                     f"({res['plan_many']['speedup']:.2f}x), {res['ray']['plans_per_s']:.1f} on Ray "
+                     f"({res['ray']['speedup']:.2f}x).")
+            write_section(a.readme, "results-python", short)
     return 0
 
 
