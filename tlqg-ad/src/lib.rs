@@ -86,8 +86,9 @@ pub use second::{
     Dual2, HessianWorkspace, Hyper, ScalarFunction, hessian, hessian_weighted, second_derivatives,
 };
 pub use taylor::{
-    JacobianTaylor, ScalarTaylor, Third, jacobian_taylor, jacobian_taylor_nested, lanes,
-    lift_first, scalar_taylor2, scalar_taylor3, scalar_taylor3_nested,
+    JacobianTaylor, ScalarTaylor, TaylorPasses, Third, jacobian_taylor, jacobian_taylor_nested,
+    jacobian_taylor_passes, jacobian_taylor_with, lanes, lift_first, scalar_taylor2,
+    scalar_taylor3, scalar_taylor3_nested, scalar_taylor3_passes, scalar_taylor3_with,
 };
 
 /// The scalar types model code is generic over: `f64` and every dual number

@@ -87,6 +87,54 @@ pub fn scalar_taylor3<const N: usize>(
     g: impl Fn(&SVector<HyperHyperDual64, N>) -> HyperHyperDual64,
     x: &SVector<f64, N>,
 ) -> ScalarTaylor<N> {
+    scalar_taylor3_engine(g, x, |_| true, |_, _| {})
+}
+
+/// [`scalar_taylor3`] running only the passes `passes` keeps (see
+/// [`TaylorPasses`]); the derivatives of the skipped passes are zero.
+pub fn scalar_taylor3_with<const N: usize>(
+    g: impl Fn(&SVector<HyperHyperDual64, N>) -> HyperHyperDual64,
+    x: &SVector<f64, N>,
+    passes: &TaylorPasses,
+) -> ScalarTaylor<N> {
+    scalar_taylor3_engine(g, x, |k| passes.runs(k), |_, _| {})
+}
+
+/// The passes of [`scalar_taylor3`] that `g` needs: those whose
+/// derivatives are not zero at every one of `points` (a NaN counts as
+/// not zero). At points drawn at random, a derivative that is zero at all
+/// of them is zero everywhere for the functions models are made of
+/// (analytic in their domain), so probing once finds the structurally zero
+/// ones.
+pub fn scalar_taylor3_passes<const N: usize>(
+    g: impl Fn(&SVector<HyperHyperDual64, N>) -> HyperHyperDual64,
+    points: &[SVector<f64, N>],
+) -> TaylorPasses {
+    let mut run = Vec::new();
+    for x in points {
+        scalar_taylor3_engine(
+            &g,
+            x,
+            |_| true,
+            |k, used| {
+                if run.len() <= k {
+                    run.resize(k + 1, false);
+                }
+                run[k] |= used;
+            },
+        );
+    }
+    TaylorPasses { run }
+}
+
+/// [`scalar_taylor3`]'s passes, those `keep` admits (by pass index), each
+/// reported to `record` with whether any derivative it gives is not zero.
+fn scalar_taylor3_engine<const N: usize>(
+    g: impl Fn(&SVector<HyperHyperDual64, N>) -> HyperHyperDual64,
+    x: &SVector<f64, N>,
+    keep: impl Fn(usize) -> bool,
+    mut record: impl FnMut(usize, bool),
+) -> ScalarTaylor<N> {
     let mut out = ScalarTaylor {
         value: 0.0,
         grad: SVector::zeros(),
@@ -98,9 +146,16 @@ pub fn scalar_taylor3<const N: usize>(
         return out;
     }
     let mut xd = x.map(HyperHyperDual64::from_re);
+    let mut pass = 0;
     for i in 0..N {
         for j in i..N {
             for k in j..N {
+                let index = pass;
+                pass += 1;
+                // (The value comes from the first pass, which always runs.)
+                if index > 0 && !keep(index) {
+                    continue;
+                }
                 let seeds = |xd: &mut SVector<HyperHyperDual64, N>, v: f64| {
                     for (lane, idx) in [i, j, k].into_iter().enumerate() {
                         set_lane(&mut xd[idx], lane, v);
@@ -112,19 +167,24 @@ pub fn scalar_taylor3<const N: usize>(
                 if i == 0 && j == 0 && k == 0 {
                     out.value = y.re;
                 }
+                let mut used = index == 0;
                 // The value from (0, 0, 0), `grad[i]` from (i, i, i),
                 // `hess[(i, j)]` from (i, j, j); `third` from every triple.
                 if j == i && k == i {
                     out.grad[i] = y.eps1;
+                    used |= y.eps1 != 0.0;
                 }
                 if k == j {
                     out.hess[(i, j)] = y.eps1eps2;
                     out.hess[(j, i)] = y.eps1eps2;
+                    used |= y.eps1eps2 != 0.0;
                 }
                 let t = y.eps1eps2eps3;
+                used |= t != 0.0;
                 for (a, b, c) in orderings(i, j, k) {
                     out.third[c][(a, b)] = t;
                 }
+                record(index, used);
             }
         }
     }
@@ -239,27 +299,90 @@ pub fn jacobian_taylor<const N1: usize, const N2: usize, const M: usize>(
     a: &SVector<f64, N1>,
     b: &SVector<f64, N2>,
 ) -> JacobianTaylor<N1, N2, M> {
+    jacobian_taylor_engine(f, a, b, |_| true, |_, _| {})
+}
+
+/// [`jacobian_taylor`] running only the passes `passes` keeps (see
+/// [`TaylorPasses`]); the derivatives of the skipped passes are zero.
+pub fn jacobian_taylor_with<const N1: usize, const N2: usize, const M: usize>(
+    f: &impl BlockFn<N1, N2, M>,
+    a: &SVector<f64, N1>,
+    b: &SVector<f64, N2>,
+    passes: &TaylorPasses,
+) -> JacobianTaylor<N1, N2, M> {
+    jacobian_taylor_engine(f, a, b, |k| passes.runs(k), |_, _| {})
+}
+
+/// The passes of [`jacobian_taylor`] that `f` needs: those whose
+/// derivatives are not zero at every one of `points` (see
+/// [`scalar_taylor3_passes`]). A linear `f` needs only the passes of its
+/// Jacobian.
+pub fn jacobian_taylor_passes<const N1: usize, const N2: usize, const M: usize>(
+    f: &impl BlockFn<N1, N2, M>,
+    points: &[(SVector<f64, N1>, SVector<f64, N2>)],
+) -> TaylorPasses {
+    let mut run = Vec::new();
+    for (a, b) in points {
+        jacobian_taylor_engine(
+            f,
+            a,
+            b,
+            |_| true,
+            |k, used| {
+                if run.len() <= k {
+                    run.resize(k + 1, false);
+                }
+                run[k] |= used;
+            },
+        );
+    }
+    TaylorPasses { run }
+}
+
+/// [`jacobian_taylor`]'s passes, those `keep` admits (by pass index), each
+/// reported to `record` with whether any derivative it gives is not zero.
+fn jacobian_taylor_engine<const N1: usize, const N2: usize, const M: usize>(
+    f: &impl BlockFn<N1, N2, M>,
+    a: &SVector<f64, N1>,
+    b: &SVector<f64, N2>,
+    keep: impl Fn(usize) -> bool,
+    mut record: impl FnMut(usize, bool),
+) -> JacobianTaylor<N1, N2, M> {
     let mut out = JacobianTaylor::zeros();
     let mut ad = a.map(HyperHyperDual64::from_re);
     let mut bd = b.map(HyperHyperDual64::from_re);
+    let mut pass = 0;
+    let mut next = || {
+        pass += 1;
+        pass - 1
+    };
     // (a_p, a_q, a_r): jac, da, daa.
     for p in 0..N1 {
         for q in p..N1 {
             for r in q..N1 {
+                let index = next();
+                if !keep(index) {
+                    continue;
+                }
                 let y = seeded(f, &mut ad, &mut bd, [(A, p), (A, q), (A, r)]);
+                let mut used = false;
                 for i in 0..M {
                     if q == p && r == p {
                         out.jac[(i, p)] = y[i].eps1;
+                        used |= y[i].eps1 != 0.0;
                     }
                     if r == q {
                         out.da[q][(i, p)] = y[i].eps1eps2;
                         out.da[p][(i, q)] = y[i].eps1eps2;
+                        used |= y[i].eps1eps2 != 0.0;
                     }
                     let t = y[i].eps1eps2eps3;
+                    used |= t != 0.0;
                     for (j, k, l) in orderings(p, q, r) {
                         out.daa[k][l][(i, j)] = t;
                     }
                 }
+                record(index, used);
             }
         }
     }
@@ -267,15 +390,23 @@ pub fn jacobian_taylor<const N1: usize, const N2: usize, const M: usize>(
     for p in 0..N1 {
         for q in p..N1 {
             for l in 0..N2 {
+                let index = next();
+                if !keep(index) {
+                    continue;
+                }
                 let y = seeded(f, &mut ad, &mut bd, [(A, p), (A, q), (B, l)]);
+                let mut used = false;
                 for i in 0..M {
                     if q == p {
                         out.db[l][(i, p)] = y[i].eps1eps3;
+                        used |= y[i].eps1eps3 != 0.0;
                     }
                     let t = y[i].eps1eps2eps3;
+                    used |= t != 0.0;
                     out.dab[q][l][(i, p)] = t;
                     out.dab[p][l][(i, q)] = t;
                 }
+                record(index, used);
             }
         }
     }
@@ -283,16 +414,44 @@ pub fn jacobian_taylor<const N1: usize, const N2: usize, const M: usize>(
     for p in 0..N1 {
         for k in 0..N2 {
             for l in k..N2 {
+                let index = next();
+                if !keep(index) {
+                    continue;
+                }
                 let y = seeded(f, &mut ad, &mut bd, [(A, p), (B, k), (B, l)]);
+                let mut used = false;
                 for i in 0..M {
                     let t = y[i].eps1eps2eps3;
+                    used |= t != 0.0;
                     out.dbb[k][l][(i, p)] = t;
                     out.dbb[l][k][(i, p)] = t;
                 }
+                record(index, used);
             }
         }
     }
     out
+}
+
+/// Which passes of [`jacobian_taylor`] or [`scalar_taylor3`] a function
+/// needs (from [`jacobian_taylor_passes`] / [`scalar_taylor3_passes`]):
+/// the others give only structurally zero derivatives and are skipped by
+/// [`jacobian_taylor_with`] / [`scalar_taylor3_with`].
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct TaylorPasses {
+    run: Vec<bool>,
+}
+
+impl TaylorPasses {
+    /// Whether pass `k` runs (a pass beyond the probed ones runs).
+    #[inline]
+    pub fn runs(&self, k: usize) -> bool {
+        self.run.get(k).copied().unwrap_or(true)
+    }
+    /// The passes that run, and all of them.
+    pub fn count(&self) -> (usize, usize) {
+        (self.run.iter().filter(|&&r| r).count(), self.run.len())
+    }
 }
 
 /// [`JacobianTaylor`] of `f` at `(a, b)`: three passes of a hyper-dual over
@@ -415,6 +574,42 @@ mod tests {
     use super::*;
     use crate::Dual1;
     use nalgebra::{Vector2, Vector3};
+
+    /// A function linear in some inputs and nonlinear in others: the
+    /// probed passes skip the structurally zero ones, and the results equal
+    /// the full ones at other points.
+    #[test]
+    fn probed_passes_skip_structural_zeros_and_keep_the_rest() {
+        struct Part;
+        impl BlockFn<3, 2, 3> for Part {
+            fn eval<D: Scalar>(&self, x: &SVector<D, 3>, u: &SVector<D, 2>) -> SVector<D, 3> {
+                SVector::from([
+                    x[0] + u[0] * x[2].cos(),
+                    x[1] * 2.0 + u[1],
+                    x[2] + u[0] * u[1],
+                ])
+            }
+        }
+        let probes = [
+            (Vector3::new(0.3, -0.2, 0.7), Vector2::new(0.5, -0.4)),
+            (Vector3::new(-0.6, 0.1, -0.3), Vector2::new(-0.2, 0.8)),
+        ];
+        let passes = jacobian_taylor_passes(&Part, &probes);
+        let (used, all) = passes.count();
+        assert!(used < all / 2, "{used} of {all}");
+        let (a, b) = (Vector3::new(1.1, -0.7, 0.2), Vector2::new(-0.9, 0.35));
+        assert_eq!(
+            jacobian_taylor_with(&Part, &a, &b, &passes),
+            jacobian_taylor(&Part, &a, &b)
+        );
+        let xs = [probes[0].0, probes[1].0];
+        let sp = scalar_taylor3_passes(g, &xs);
+        assert_eq!(sp.count().0, sp.count().1, "g is nonlinear in every input");
+        let lin = |x: &SVector<HyperHyperDual64, 3>| x[0] * 3.0 + x[2] * x[2];
+        let lp = scalar_taylor3_passes(lin, &xs);
+        assert!(lp.count().0 < lp.count().1);
+        assert_eq!(scalar_taylor3_with(lin, &a, &lp), scalar_taylor3(lin, &a));
+    }
 
     fn g<D: Scalar>(x: &SVector<D, 3>) -> D {
         (x[0] * x[1]).sin() + x[2].exp() * x[0] * x[0] + (x[1] - x[2]).atan2(x[0] + D::from(2.0))

@@ -10,10 +10,10 @@ use nalgebra::{SMatrix, SVector};
 use std::any::Any;
 use std::cell::{Ref, RefCell};
 use tlqg_ad::{
-    BlockFn, JacobianTaylor, JacobianWorkspace, Scalar, ScalarTaylor, VectorFunction,
+    BlockFn, JacobianTaylor, JacobianWorkspace, Scalar, ScalarTaylor, TaylorPasses, VectorFunction,
     contracted_jacobian_gradient, gradient_nested, hessian_vector_nested, jacobian,
-    jacobian_nested, jacobian_taylor, lanes, lift, lift_first, same_dual, scalar_taylor2,
-    scalar_taylor3,
+    jacobian_nested, jacobian_taylor_passes, jacobian_taylor_with, lanes, lift, lift_first,
+    same_dual, scalar_taylor2, scalar_taylor3_passes, scalar_taylor3_with,
 };
 
 /// The noise of a belief model: `x_0 ~ N(xbar_0, eps^2 Sigma_x0)`,
@@ -96,6 +96,10 @@ pub struct BeliefModel<M, S, const NX: usize, const NU: usize> {
     noise: Noise<NX>,
     q: SMatrix<f64, NX, NX>,
     p0: SMatrix<f64, NX, NX>,
+    /// The passes of the dynamics' and each measurement's Taylor data
+    /// ([`Self::stage_taylor`]) that are not structurally zero, probed once.
+    dynamics_passes: TaylorPasses,
+    sensor_passes: Vec<TaylorPasses>,
 }
 
 impl<M, S, const NX: usize, const NU: usize> BeliefModel<M, S, NX, NU> {
@@ -144,12 +148,15 @@ impl<M: Dynamics<NX, NU>, S: Observation<NX>, const NX: usize, const NU: usize>
         let e2 = noise.eps * noise.eps;
         let q = symmetrize(&(g * noise.process_cov * g.transpose() * e2));
         let p0 = noise.initial_cov * e2;
+        let (dynamics_passes, sensor_passes) = probe_passes(&dynamics, &sensor);
         Ok(Self {
             dynamics,
             sensor,
             noise,
             q,
             p0,
+            dynamics_passes,
+            sensor_passes,
         })
     }
 
@@ -292,7 +299,7 @@ impl<M: Dynamics<NX, NU>, S: Observation<NX>, const NX: usize, const NU: usize>
         let (xp, u, _, _) = split_stage::<f64, NX, NU>(w);
         let mut taylor = StageTaylor {
             point: Vec::new(),
-            dynamics: jacobian_taylor(&Step(&self.dynamics), &xp, &u),
+            dynamics: jacobian_taylor_with(&Step(&self.dynamics), &xp, &u, &self.dynamics_passes),
             sensor: Vec::new(),
             tapes: RefCell::default(),
         };
@@ -311,11 +318,12 @@ impl<M: Dynamics<NX, NU>, S: Observation<NX>, const NX: usize, const NU: usize>
         let (xp, u, _, xn) = split_stage::<f64, NX, NU>(w);
         taylor.point.clear();
         taylor.point.extend_from_slice(w);
-        taylor.dynamics = jacobian_taylor(&Step(&self.dynamics), &xp, &u);
+        taylor.dynamics =
+            jacobian_taylor_with(&Step(&self.dynamics), &xp, &u, &self.dynamics_passes);
         taylor.sensor.clear();
         taylor.sensor.extend((0..self.sensor.nz()).map(|i| {
             (
-                scalar_taylor3(|x| self.sensor.measure(i, x), &xn),
+                scalar_taylor3_with(|x| self.sensor.measure(i, x), &xn, &self.sensor_passes[i]),
                 scalar_taylor2(|x| self.sensor.noise_var(i, x), &xn),
             )
         }));
@@ -589,6 +597,43 @@ impl<M: Dynamics<NX, NU>, S: Observation<NX>, const NX: usize, const NU: usize>
             }
         }
     }
+}
+
+/// Points at which [`probe_passes`] looks for structurally zero
+/// derivatives: deterministic, irregular values of magnitude up to
+/// `scale`.
+fn probe_point<const N: usize>(seed: usize, scale: f64) -> SVector<f64, N> {
+    SVector::from_fn(|i, _| {
+        (0.7548776662 * (i + 1) as f64 + 0.5698402910 * seed as f64).sin() * scale
+    })
+}
+
+/// The passes of [`BeliefModel::stage_taylor`]'s Taylor data of `dynamics`
+/// and of each measurement of `sensor` that are not zero at six probe
+/// points (two at each of the scales 1, 10 and 100): a linear model pays
+/// for its Jacobian only, a model nonlinear in few inputs for the passes
+/// of those. A model whose curvature vanishes on all of them (a piecewise
+/// model linear near the probes) would lose it: `tlqg check` compares the
+/// covariance step's Hessian with finite differences at the scenario's
+/// own points.
+fn probe_passes<M: Dynamics<NX, NU>, S: Observation<NX>, const NX: usize, const NU: usize>(
+    dynamics: &M,
+    sensor: &S,
+) -> (TaylorPasses, Vec<TaylorPasses>) {
+    // Two points at each of three scales, so that a nonlinearity confined
+    // to a region far from the origin is still seen.
+    let points: Vec<(SVector<f64, NX>, SVector<f64, NU>)> = [0.9, 9.0, 90.0]
+        .iter()
+        .flat_map(|&scale| {
+            (1..=2).map(move |s| (probe_point::<NX>(s, scale), probe_point::<NU>(s + 7, scale)))
+        })
+        .collect();
+    let dyn_passes = jacobian_taylor_passes(&Step(dynamics), &points);
+    let xs: Vec<SVector<f64, NX>> = points.iter().map(|p| p.0).collect();
+    let sensor_passes = (0..sensor.nz())
+        .map(|i| scalar_taylor3_passes(|x| sensor.measure(i, x), &xs))
+        .collect();
+    (dyn_passes, sensor_passes)
 }
 
 fn check_vector<const N: usize>(

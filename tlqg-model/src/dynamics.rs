@@ -10,6 +10,11 @@ use tlqg_ad::{Dual1, Scalar, jacobian2};
 /// `NX` and `NU` are the state and control sizes. Write [`step`](Self::step)
 /// once, generic over the scalar: the library evaluates it on dual numbers
 /// to get `A = df/dx`, `B = df/du` and the second derivatives it needs.
+/// The dual passes whose derivatives are zero at a few probe points
+/// (spread over magnitudes 1 to 100) are skipped from then on: a linear
+/// model pays for its Jacobian only. A model defined piecewise, with
+/// curvature only away from those points, should be checked with
+/// `tlqg check` (or [`crate::check`]) at its own states.
 ///
 /// ```
 /// use tlqg_model::{Dynamics, linearize};

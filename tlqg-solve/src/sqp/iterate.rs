@@ -162,6 +162,20 @@ where
         let slack: f64 = sol.x[self.lay.n_main..].iter().map(|s| s.max(0.0)).sum();
         rec.step_norm = d.iter().fold(0.0f64, |a, v| a.max(v.abs()));
         let pred = self.update_penalty(&sol.z, d, slack);
+        if pred < -1e-12 * self.meas.objective.abs().max(1.0)
+            && self.meas.primal_inf <= self.set.tol_primal
+            && self.restoration.is_none()
+            && !augs.is_empty()
+            && self.skip_aug.is_empty()
+        {
+            // At a feasible iterate, not a descent direction of the
+            // objective: the terms of rows that bind only nearly (within
+            // `NEAR` of their bound) pull them onto it at the objective's
+            // expense, however short the step. Solve again from here
+            // without any of them.
+            self.skip_aug = augs.iter().map(Aug::row).collect();
+            return Err(self.next_iteration(pr, &rec, observer));
+        }
         let search = self.line_search(d, pred);
         if let Some((step, what)) = &search.nonfinite {
             pr.last_nonfinite = Some((pr.iters, *step, what.clone()));
