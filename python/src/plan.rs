@@ -737,7 +737,11 @@ pub fn plan_many(
         .map_err(|e| PyRuntimeError::new_err(format!("cannot start {threads} threads: {e}")))?;
     let results: Vec<Result<PlanData, String>> = py.detach(|| {
         pool.install(|| {
+            // One plan per task: plans differ in cost by 10x and more, and
+            // rayon's default splitting hands out runs of neighbours, which
+            // leaves one core idle at the end of a batch.
             list.par_iter()
+                .with_max_len(1)
                 .map(|(_, s)| solve_scenario(s, false))
                 .collect()
         })

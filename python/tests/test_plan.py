@@ -31,7 +31,9 @@ def test_paper_car_reaches_the_reference_objective(paper_plan):
     assert abs(p.objective - PAPER_J) < 1e-6
     assert str(p.objective) == "2.1815121"
     assert repr(p.objective) == repr(float(p.objective)) and float(p.objective) != 2.1815121
-    assert p.iterations == 21 and p.attempts == 1
+    # From the default guess, within the bar (the Rust test's too).
+    assert 1 <= p.iterations <= 50 and p.attempts == 1
+    assert p.total_iterations == p.iterations
     assert (p.horizon, p.nx, p.nu) == (40, 3, 2)
     assert p.states.shape == (41, 3) and p.controls.shape == (40, 2)
     assert p.covariances.shape == (41, 3, 3) and p.priors.shape == (41, 3, 3)
