@@ -179,11 +179,6 @@ def machine():
     return f"{model}, {cores} cores"
 
 
-def commit():
-    p = subprocess.run(["git", "-C", ROOT, "describe", "--always", "--dirty"], capture_output=True, text=True)
-    return p.stdout.strip() or "unknown"
-
-
 def fmt_j(v):
     return "-" if v is None else f"{v:.7g}"
 
@@ -385,7 +380,7 @@ def main():
             f"{f', {args.jobs} processes at once' if args.jobs > 1 else ', one process at a time'}. "
             f"Machine: {machine()}, load average (1 min) {load_before:.1f} before the tlqg runs and "
             f"{load_after:.1f} after, {ipopt_load}. "
-            f"Date: {datetime.date.today().isoformat()}. Work tree: {commit()}. "
+            f"Date: {datetime.date.today().isoformat()}. "
             f"Command: `{command}`.",
             ""]
     print("\n".join(head + lines))
