@@ -28,7 +28,7 @@ import os
 import subprocess
 import sys
 
-from mdsection import header, write_section
+from mdsection import header, machine, write_section
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(os.path.dirname(HERE))
@@ -118,7 +118,7 @@ def main():
             "building the expression graph.", ""] + lines))
     if args.readme:
         write_section(args.readme, "results-paper-car", "\n".join(
-            short + ["", f"({header(command)[0].lower() + header(command)[1:]})"]))
+            short + ["", f"(on {machine()}, by `{command}`; the date is in docs/benchmarks.md.)"]))
 
 
 if __name__ == "__main__":
