@@ -274,6 +274,19 @@ where
             scenario::ScenarioSensor::Position(ps) => {
                 scene.lights.push((ps.light, ps.base_var, ps.var_per_dist2))
             }
+            // 3D sensors: drawn at their (x, y), the quadrotor's planar position.
+            scenario::ScenarioSensor::RangeBearingElevation(rb) => {
+                scene.landmarks.extend(
+                    rb.landmarks
+                        .iter()
+                        .map(|l| ([l[0], l[1]], rb.base_var, rb.var_per_dist2)),
+                );
+            }
+            scenario::ScenarioSensor::Position3(ps) => {
+                scene
+                    .lights
+                    .push(([ps.light[0], ps.light[1]], ps.base_var, ps.var_per_dist2))
+            }
         }
     }
     (scene, (ix, iy))

@@ -10,7 +10,8 @@ use serde::Deserialize;
 use std::ops::Range;
 use tlqg_model::{
     Bicycle, BuiltinCost, Composite, CostSum, DoubleIntegrator, Dynamics, ModelError, Noise,
-    Observation, Point, PositionSensor, RangeBearing, Scalar, Unicycle,
+    Observation, PlanarQuadrotor, Point, PositionSensor, PositionSensor3, Quadrotor, RangeBearing,
+    RangeBearingElevation, Scalar, Unicycle,
 };
 use tlqg_solve::{
     NoConstraints, Plan, Policy, Problem, ReplanRule, Settings, SimSettings, SolveError,
@@ -64,6 +65,65 @@ impl<'de> Deserialize<'de> for Xy {
     }
 }
 
+/// A point in a file: `[x, y]` or `[x, y, z]` (which one a sensor needs
+/// is checked with the sensor's kind).
+#[derive(Clone, Debug)]
+struct Pt(Vec<f64>);
+
+impl<'de> Deserialize<'de> for Pt {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let v = Vec::<f64>::deserialize(d)?;
+        if v.len() == 2 || v.len() == 3 {
+            Ok(Pt(v))
+        } else {
+            Err(serde::de::Error::invalid_length(
+                v.len(),
+                &"two numbers [x, y] or three [x, y, z]",
+            ))
+        }
+    }
+}
+
+/// One number or a list of numbers (`model.inertia`: a scalar for the
+/// planar quadrotor, a diagonal for the 3D one).
+#[derive(Clone, Debug)]
+enum Numbers {
+    One(f64),
+    Many(Vec<f64>),
+}
+
+impl<'de> Deserialize<'de> for Numbers {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V;
+        impl<'de> serde::de::Visitor<'de> for V {
+            type Value = Numbers;
+            fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str("a number or a list of numbers")
+            }
+            fn visit_f64<E: serde::de::Error>(self, v: f64) -> Result<Numbers, E> {
+                Ok(Numbers::One(v))
+            }
+            fn visit_i64<E: serde::de::Error>(self, v: i64) -> Result<Numbers, E> {
+                Ok(Numbers::One(v as f64))
+            }
+            fn visit_u64<E: serde::de::Error>(self, v: u64) -> Result<Numbers, E> {
+                Ok(Numbers::One(v as f64))
+            }
+            fn visit_seq<A: serde::de::SeqAccess<'de>>(
+                self,
+                mut a: A,
+            ) -> Result<Numbers, A::Error> {
+                let mut v = Vec::new();
+                while let Some(x) = a.next_element::<f64>()? {
+                    v.push(x);
+                }
+                Ok(Numbers::Many(v))
+            }
+        }
+        d.deserialize_any(V)
+    }
+}
+
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct File {
@@ -85,6 +145,10 @@ struct ModelSection {
     kind: S<String>,
     dt: S<f64>,
     wheelbase: Option<S<f64>>,
+    mass: Option<S<f64>>,
+    arm_length: Option<S<f64>>,
+    inertia: Option<S<Numbers>>,
+    gravity: Option<S<f64>>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -99,8 +163,8 @@ struct NoiseSection {
 #[serde(deny_unknown_fields)]
 struct SensorSection {
     kind: S<String>,
-    landmarks: Option<S<Vec<Xy>>>,
-    light: Option<S<Xy>>,
+    landmarks: Option<S<Vec<S<Pt>>>>,
+    light: Option<S<Pt>>,
     base_var: S<f64>,
     var_per_dist2: S<f64>,
 }
@@ -157,44 +221,42 @@ pub enum ScenarioSensor {
     RangeBearing(RangeBearing),
     /// `kind = "position"`.
     Position(PositionSensor),
+    /// `kind = "range_bearing_elevation"` (3D models only).
+    RangeBearingElevation(RangeBearingElevation),
+    /// `kind = "position3"` (3D models only).
+    Position3(PositionSensor3),
+}
+
+/// `match` over the sensor kinds with `$s` bound to the sensor.
+macro_rules! each_sensor {
+    ($e:expr, |$s:ident| $body:expr) => {
+        match $e {
+            ScenarioSensor::RangeBearing($s) => $body,
+            ScenarioSensor::Position($s) => $body,
+            ScenarioSensor::RangeBearingElevation($s) => $body,
+            ScenarioSensor::Position3($s) => $body,
+        }
+    };
 }
 
 impl<const NX: usize> Observation<NX> for ScenarioSensor {
     fn nz(&self) -> usize {
-        match self {
-            Self::RangeBearing(s) => Observation::<NX>::nz(s),
-            Self::Position(s) => Observation::<NX>::nz(s),
-        }
+        each_sensor!(self, |s| Observation::<NX>::nz(s))
     }
     fn measure<D: Scalar>(&self, i: usize, x: &SVector<D, NX>) -> D {
-        match self {
-            Self::RangeBearing(s) => s.measure(i, x),
-            Self::Position(s) => s.measure(i, x),
-        }
+        each_sensor!(self, |s| s.measure(i, x))
     }
     fn noise_var<D: Scalar>(&self, i: usize, x: &SVector<D, NX>) -> D {
-        match self {
-            Self::RangeBearing(s) => s.noise_var(i, x),
-            Self::Position(s) => s.noise_var(i, x),
-        }
+        each_sensor!(self, |s| s.noise_var(i, x))
     }
     fn is_angle(&self, i: usize) -> bool {
-        match self {
-            Self::RangeBearing(s) => Observation::<NX>::is_angle(s, i),
-            Self::Position(s) => Observation::<NX>::is_angle(s, i),
-        }
+        each_sensor!(self, |s| Observation::<NX>::is_angle(s, i))
     }
     fn singularity(&self, x: &SVector<f64, NX>) -> Option<String> {
-        match self {
-            Self::RangeBearing(s) => s.singularity(x),
-            Self::Position(s) => s.singularity(x),
-        }
+        each_sensor!(self, |s| s.singularity(x))
     }
     fn validate(&self) -> Result<(), ModelError> {
-        match self {
-            Self::RangeBearing(s) => Observation::<NX>::validate(s),
-            Self::Position(s) => Observation::<NX>::validate(s),
-        }
+        each_sensor!(self, |s| Observation::<NX>::validate(s))
     }
 }
 
@@ -213,6 +275,10 @@ pub enum Scenario {
     Point(Built<Point, 2, 2>),
     /// `kind = "double_integrator"`.
     DoubleIntegrator(Built<DoubleIntegrator, 4, 2>),
+    /// `kind = "planar_quadrotor"`.
+    PlanarQuadrotor(Built<PlanarQuadrotor, 6, 2>),
+    /// `kind = "quadrotor"`.
+    Quadrotor(Built<Quadrotor, 12, 4>),
 }
 
 /// A scenario's problem and its execution settings.
@@ -283,6 +349,8 @@ macro_rules! with_built {
             $crate::scenario::Scenario::Bicycle($b) => $body,
             $crate::scenario::Scenario::Point($b) => $body,
             $crate::scenario::Scenario::DoubleIntegrator($b) => $body,
+            $crate::scenario::Scenario::PlanarQuadrotor($b) => $body,
+            $crate::scenario::Scenario::Quadrotor($b) => $body,
         }
     };
 }
@@ -304,25 +372,60 @@ pub fn parse(text: &str, source_name: &str) -> Result<Scenario, ScenarioError> {
             message,
         }
     })?;
-    let kind = file.model.get_ref().kind.get_ref().as_str();
+    let m = file.model.get_ref();
+    let kind = m.kind.get_ref().as_str();
+    let known = [
+        "unicycle",
+        "bicycle",
+        "point",
+        "double_integrator",
+        "planar_quadrotor",
+        "quadrotor",
+    ];
+    if !known.contains(&kind) {
+        return Err(cx.err(
+            &m.kind.span(),
+            "model.kind",
+            &format!("unknown model kind {kind:?} (one of {})", known.join(", ")),
+        ));
+    }
+    let dt = positive(&cx, "model.dt", &m.dt)?;
+    let quad = kind.ends_with("quadrotor");
+    if kind != "bicycle" {
+        cx.no_field(
+            &m.wheelbase,
+            "model.wheelbase",
+            "only bicycles have a wheelbase",
+        )?;
+    }
+    if !quad {
+        let why = "only quadrotors (planar_quadrotor, quadrotor) have one";
+        cx.no_field(&m.mass, "model.mass", why)?;
+        cx.no_field(&m.inertia, "model.inertia", why)?;
+        cx.no_field(&m.gravity, "model.gravity", why)?;
+    }
+    if kind != "planar_quadrotor" {
+        cx.no_field(
+            &m.arm_length,
+            "model.arm_length",
+            "only planar quadrotors have an arm_length (a quadrotor's controls are torques)",
+        )?;
+    }
+    // A quadrotor parameter: given (and valid) or the default.
+    let param = |v: &Option<S<f64>>, field: &str, default: f64, zero_ok: bool| match v {
+        Some(v) if zero_ok => non_negative(&cx, field, v),
+        Some(v) => positive(&cx, field, v),
+        None => Ok(default),
+    };
     match kind {
-        "unicycle" => {
-            let dt = positive(&cx, "model.dt", &file.model.get_ref().dt)?;
-            cx.no_field(
-                &file.model.get_ref().wheelbase,
-                "model.wheelbase",
-                "only bicycles have a wheelbase",
-            )?;
-            Ok(Scenario::Unicycle(build(
-                &cx,
-                &file,
-                Unicycle { dt },
-                Some(2),
-            )?))
-        }
+        "unicycle" => Ok(Scenario::Unicycle(build(
+            &cx,
+            &file,
+            Unicycle { dt },
+            Some(2),
+            None,
+        )?)),
         "bicycle" => {
-            let m = file.model.get_ref();
-            let dt = positive(&cx, "model.dt", &m.dt)?;
             let wheelbase = match &m.wheelbase {
                 Some(w) => positive(&cx, "model.wheelbase", w)?,
                 None => {
@@ -338,38 +441,90 @@ pub fn parse(text: &str, source_name: &str) -> Result<Scenario, ScenarioError> {
                 &file,
                 Bicycle { dt, wheelbase },
                 Some(2),
-            )?))
-        }
-        "point" => {
-            let dt = positive(&cx, "model.dt", &file.model.get_ref().dt)?;
-            cx.no_field(
-                &file.model.get_ref().wheelbase,
-                "model.wheelbase",
-                "only bicycles have a wheelbase",
-            )?;
-            Ok(Scenario::Point(build(&cx, &file, Point { dt }, None)?))
-        }
-        "double_integrator" => {
-            let dt = positive(&cx, "model.dt", &file.model.get_ref().dt)?;
-            cx.no_field(
-                &file.model.get_ref().wheelbase,
-                "model.wheelbase",
-                "only bicycles have a wheelbase",
-            )?;
-            Ok(Scenario::DoubleIntegrator(build(
-                &cx,
-                &file,
-                DoubleIntegrator { dt },
                 None,
             )?))
         }
-        other => Err(cx.err(
-            &file.model.get_ref().kind.span(),
-            "model.kind",
-            &format!(
-                "unknown model kind {other:?} (one of unicycle, bicycle, point, double_integrator)"
-            ),
-        )),
+        "point" => Ok(Scenario::Point(build(
+            &cx,
+            &file,
+            Point { dt },
+            None,
+            None,
+        )?)),
+        "double_integrator" => Ok(Scenario::DoubleIntegrator(build(
+            &cx,
+            &file,
+            DoubleIntegrator { dt },
+            None,
+            None,
+        )?)),
+        "planar_quadrotor" => {
+            let d = PlanarQuadrotor::new(dt);
+            let inertia = match &m.inertia {
+                Some(v) => match v.get_ref() {
+                    Numbers::One(x) => positive(&cx, "model.inertia", &S::new(v.span(), *x))?,
+                    Numbers::Many(_) => {
+                        return Err(cx.err(
+                            &v.span(),
+                            "model.inertia",
+                            "a planar quadrotor's inertia is one number (kg m^2, about the pitch axis)",
+                        ));
+                    }
+                },
+                None => d.inertia,
+            };
+            let model = PlanarQuadrotor {
+                dt,
+                mass: param(&m.mass, "model.mass", d.mass, false)?,
+                arm_length: param(&m.arm_length, "model.arm_length", d.arm_length, false)?,
+                inertia,
+                gravity: param(&m.gravity, "model.gravity", d.gravity, true)?,
+            };
+            Ok(Scenario::PlanarQuadrotor(build(
+                &cx,
+                &file,
+                model,
+                Some(2),
+                None,
+            )?))
+        }
+        _ => {
+            let d = Quadrotor::new(dt);
+            let inertia = match &m.inertia {
+                Some(v) => {
+                    let xs = match v.get_ref() {
+                        Numbers::Many(xs) if xs.len() == 3 => xs,
+                        _ => {
+                            return Err(cx.err(
+                                &v.span(),
+                                "model.inertia",
+                                "a quadrotor's inertia is the diagonal [Ixx, Iyy, Izz] (three numbers, kg m^2)",
+                            ));
+                        }
+                    };
+                    let mut diag = [0.0; 3];
+                    for (i, &x) in xs.iter().enumerate() {
+                        diag[i] =
+                            positive(&cx, &format!("model.inertia[{i}]"), &S::new(v.span(), x))?;
+                    }
+                    diag
+                }
+                None => d.inertia,
+            };
+            let model = Quadrotor {
+                dt,
+                mass: param(&m.mass, "model.mass", d.mass, false)?,
+                inertia,
+                gravity: param(&m.gravity, "model.gravity", d.gravity, true)?,
+            };
+            Ok(Scenario::Quadrotor(build(
+                &cx,
+                &file,
+                model,
+                Some(5),
+                Some(2),
+            )?))
+        }
     }
 }
 
@@ -558,6 +713,7 @@ fn build<M, const NX: usize, const NU: usize>(
     f: &File,
     dynamics: M,
     heading: Option<usize>,
+    vertical: Option<usize>,
 ) -> Result<Built<M, NX, NU>, ScenarioError>
 where
     M: Dynamics<NX, NU> + Clone,
@@ -600,13 +756,68 @@ where
         let field = |x: &str| format!("sensors[{j}].{x}");
         let base = positive(cx, &field("base_var"), &sec.base_var)?;
         let per = non_negative(cx, &field("var_per_dist2"), &sec.var_per_dist2)?;
-        match sec.kind.get_ref().as_str() {
-            "range_bearing" => {
+        let kind = sec.kind.get_ref().as_str();
+        let three_d = match kind {
+            "range_bearing" | "position" => false,
+            "range_bearing_elevation" | "position3" => true,
+            other => {
+                return Err(cx.err(
+                    &sec.kind.span(),
+                    &field("kind"),
+                    &format!(
+                        "unknown sensor kind {other:?} (one of range_bearing, position, range_bearing_elevation, position3)"
+                    ),
+                ));
+            }
+        };
+        // The state index of the height, for the 3D sensors.
+        let z = match (three_d, vertical) {
+            (true, None) => {
+                return Err(cx.err(
+                    &sec.kind.span(),
+                    &field("kind"),
+                    &format!(
+                        "a {kind} sensor needs a 3D model (quadrotor); the {} model's position is planar (use {})",
+                        dynamics.name(),
+                        if kind == "position3" { "position" } else { "range_bearing" },
+                    ),
+                ));
+            }
+            (_, z) => z.unwrap_or(0),
+        };
+        let dim = if three_d { 3 } else { 2 };
+        let form = if three_d { "[x, y, z]" } else { "[x, y]" };
+        // A point of this sensor's dimension, or an error at it.
+        let point = |p: &S<Pt>, what: &str| -> Result<[f64; 3], ScenarioError> {
+            let v = &p.get_ref().0;
+            if v.len() != dim {
+                return Err(cx.err(
+                    &p.span(),
+                    &field(what),
+                    &format!(
+                        "invalid length {}, expected {} numbers {form} for a {kind} sensor",
+                        v.len(),
+                        if three_d { "three" } else { "two" },
+                    ),
+                ));
+            }
+            if v.iter().any(|x| !x.is_finite()) {
+                let what_c = if what == "landmarks" {
+                    "a landmark coordinate"
+                } else {
+                    "a coordinate"
+                };
+                return Err(cx.err(&p.span(), &field(what), &format!("{what_c} is not finite")));
+            }
+            Ok([v[0], v[1], v.get(2).copied().unwrap_or(0.0)])
+        };
+        match kind {
+            "range_bearing" | "range_bearing_elevation" => {
                 let Some(lm) = &sec.landmarks else {
                     return Err(cx.err(
                         &s.span(),
                         &field("landmarks"),
-                        "a range_bearing sensor needs landmarks",
+                        &format!("a {kind} sensor needs landmarks"),
                     ));
                 };
                 if lm.get_ref().is_empty() {
@@ -623,59 +834,50 @@ where
                     MAX_LANDMARKS,
                     "landmarks per sensor",
                 )?;
-                if lm
+                let pts = lm
                     .get_ref()
                     .iter()
-                    .flat_map(|p| p.0)
-                    .any(|v| !v.is_finite())
-                {
-                    return Err(cx.err(
-                        &lm.span(),
-                        &field("landmarks"),
-                        "a landmark coordinate is not finite",
-                    ));
-                }
+                    .map(|p| point(p, "landmarks"))
+                    .collect::<Result<Vec<_>, _>>()?;
                 cx.no_field(
                     &sec.light,
                     &field("light"),
-                    "only position sensors have a light",
+                    "only position sensors (position, position3) have a light",
                 )?;
-                let rb = RangeBearing::new(lm.get_ref().iter().map(|p| p.0).collect(), base, per)
-                    .with_heading(heading);
-                sensors.push(ScenarioSensor::RangeBearing(rb));
+                sensors.push(if three_d {
+                    ScenarioSensor::RangeBearingElevation(
+                        RangeBearingElevation::new(pts, base, per)
+                            .with_indices((0, 1, z))
+                            .with_heading(heading),
+                    )
+                } else {
+                    let pts = pts.iter().map(|p| [p[0], p[1]]).collect();
+                    ScenarioSensor::RangeBearing(
+                        RangeBearing::new(pts, base, per).with_heading(heading),
+                    )
+                });
             }
-            "position" => {
+            _ => {
                 let Some(light) = &sec.light else {
                     return Err(cx.err(
                         &s.span(),
                         &field("light"),
-                        "a position sensor needs a light = [x, y]",
+                        &format!("a {kind} sensor needs a light = {form}"),
                     ));
                 };
-                if light.get_ref().0.iter().any(|v| !v.is_finite()) {
-                    return Err(cx.err(
-                        &light.span(),
-                        &field("light"),
-                        "a coordinate is not finite",
-                    ));
-                }
+                let l = point(light, "light")?;
                 cx.no_field(
                     &sec.landmarks,
                     &field("landmarks"),
-                    "only range_bearing sensors have landmarks",
+                    "only range_bearing and range_bearing_elevation sensors have landmarks",
                 )?;
-                sensors.push(ScenarioSensor::Position(PositionSensor::new(
-                    light.get_ref().0,
-                    base,
-                    per,
-                )));
-            }
-            other => {
-                return Err(cx.err(
-                    &sec.kind.span(),
-                    &field("kind"),
-                    &format!("unknown sensor kind {other:?} (one of range_bearing, position)"),
-                ));
+                sensors.push(if three_d {
+                    ScenarioSensor::Position3(
+                        PositionSensor3::new(l, base, per).with_indices((0, 1, z)),
+                    )
+                } else {
+                    ScenarioSensor::Position(PositionSensor::new([l[0], l[1]], base, per))
+                });
             }
         }
     }

@@ -34,6 +34,8 @@ fn plan_file(path: &Path) -> (bool, f64, f64) {
         Scenario::Bicycle(b) => run!(b),
         Scenario::Point(b) => run!(b),
         Scenario::DoubleIntegrator(b) => run!(b),
+        Scenario::PlanarQuadrotor(b) => run!(b),
+        Scenario::Quadrotor(b) => run!(b),
     }
 }
 

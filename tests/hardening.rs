@@ -260,6 +260,8 @@ fn check_text(text: &str, solve_it: bool) -> Result<bool, TestCaseError> {
             Scenario::Bicycle(b) => bounded(b),
             Scenario::Point(b) => bounded(b),
             Scenario::DoubleIntegrator(b) => bounded(b),
+            Scenario::PlanarQuadrotor(b) => bounded(b),
+            Scenario::Quadrotor(b) => bounded(b),
         }
         .map(|_| true),
         Ok(_) => Ok(true),

@@ -7,4 +7,5 @@ mod corpus;
 mod exec;
 mod hardening;
 mod policy;
+mod quadrotor;
 mod solver;

@@ -10,7 +10,7 @@ use tlqg::solve::{InitialGuess, Plan, Problem, Settings, SolveError, Status, sol
 
 /// Every number of a plan re-derived independently: the controls rolled out
 /// through the model give the plan's states, covariances and objective.
-fn rederive<M, S, C, G, const NX: usize, const NU: usize>(
+pub(crate) fn rederive<M, S, C, G, const NX: usize, const NU: usize>(
     problem: &Problem<M, S, C, G, NX, NU>,
     plan: &Plan<NX, NU>,
 ) -> f64

@@ -3,8 +3,9 @@
 //! **Where it sits:** [`tlqg_ad`] -> `tlqg-model` -> `tlqg-solve` -> the
 //! `tlqg` command line. Users implement [`Dynamics`], [`Observation`] and
 //! [`Cost`] (or take the built-in [`Unicycle`], [`Bicycle`], [`Point`],
-//! [`DoubleIntegrator`], [`RangeBearing`], [`PositionSensor`],
-//! [`CostSum`]); [`BeliefModel`] combines a model, a sensor and the
+//! [`DoubleIntegrator`], [`PlanarQuadrotor`], [`Quadrotor`],
+//! [`RangeBearing`], [`PositionSensor`], [`RangeBearingElevation`],
+//! [`PositionSensor3`], [`CostSum`]); [`BeliefModel`] combines a model, a sensor and the
 //! [`Noise`] into the nominal belief recursion and its exact derivatives,
 //! which `tlqg-solve` optimises; [`check`] compares every derivative with
 //! finite differences.
@@ -48,7 +49,9 @@ pub mod check;
 mod cost;
 mod dynamics;
 mod error;
+mod quadrotor;
 mod sensor;
+mod sensor3d;
 mod small;
 pub mod sym;
 
@@ -62,11 +65,15 @@ pub use cost::{
 };
 pub use dynamics::{Bicycle, DoubleIntegrator, Dynamics, Point, Unicycle, linearize};
 pub use error::ModelError;
+pub use quadrotor::{PlanarQuadrotor, Quadrotor};
 pub use sensor::{
     Composite, LANDMARK_CONTACT, LinearSensor, Observation, PositionSensor, RangeBearing,
     linearize_sensor,
 };
+pub use sensor3d::{PositionSensor3, RangeBearingElevation};
 pub use tlqg_ad::{self, Scalar};
 
 #[cfg(test)]
 mod tests;
+#[cfg(test)]
+mod tests_quadrotor;

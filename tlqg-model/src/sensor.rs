@@ -76,7 +76,7 @@ pub fn linearize_sensor<S: Observation<NX> + ?Sized, const NX: usize>(
     (z, h, var)
 }
 
-fn check_index(what: &str, index: usize, nx: usize) -> Result<(), ModelError> {
+pub(crate) fn check_index(what: &str, index: usize, nx: usize) -> Result<(), ModelError> {
     if index < nx {
         Ok(())
     } else {

@@ -11,7 +11,7 @@ use proptest::test_runner::{Config, RngSeed};
 
 const TOL: f64 = 1e-6;
 
-fn config(cases: u32) -> Config {
+pub(crate) fn config(cases: u32) -> Config {
     Config {
         cases,
         rng_seed: RngSeed::Fixed(0x71_9c),
@@ -20,11 +20,11 @@ fn config(cases: u32) -> Config {
     }
 }
 
-fn vec_in<const N: usize>(lo: f64, hi: f64) -> impl Strategy<Value = SVector<f64, N>> {
+pub(crate) fn vec_in<const N: usize>(lo: f64, hi: f64) -> impl Strategy<Value = SVector<f64, N>> {
     proptest::collection::vec(lo..hi, N).prop_map(|v| SVector::from_column_slice(&v))
 }
 
-fn ensure(summary: check::CheckSummary) -> Result<(), TestCaseError> {
+pub(crate) fn ensure(summary: check::CheckSummary) -> Result<(), TestCaseError> {
     summary
         .ensure(TOL)
         .map_err(|e| TestCaseError::fail(format!("{e}\n{summary}")))?;
@@ -103,7 +103,7 @@ pub(crate) fn paper_model() -> BeliefModel<Unicycle, RangeBearing, 3, 2> {
 }
 
 /// A random SPD matrix `L L^T + 0.01 I` from entries of `L`.
-fn spd<const N: usize>(entries: &[f64]) -> SMatrix<f64, N, N> {
+pub(crate) fn spd<const N: usize>(entries: &[f64]) -> SMatrix<f64, N, N> {
     let l = SMatrix::<f64, N, N>::from_fn(|i, j| if i >= j { entries[i * N + j] } else { 0.0 });
     l * l.transpose() * 0.05 + SMatrix::identity() * 0.01
 }
