@@ -265,6 +265,10 @@ pub type ScenarioProblem<M, const NX: usize, const NU: usize> =
     Problem<M, Composite<ScenarioSensor>, CostSum<BuiltinCost<NU>>, NoConstraints, NX, NU>;
 
 /// A validated scenario, for one of the built-in model kinds.
+// The 12-state variant is a few kilobytes larger than the others; a
+// scenario is built once per file and matched by value everywhere, so it is
+// not boxed.
+#[allow(clippy::large_enum_variant)]
 #[derive(Clone, Debug)]
 pub enum Scenario {
     /// `kind = "unicycle"`.

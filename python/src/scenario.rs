@@ -220,7 +220,8 @@ impl PyScenario {
         self.name()
     }
 
-    /// The model kind: `unicycle`, `bicycle`, `point`, `double_integrator`.
+    /// The model kind: `unicycle`, `bicycle`, `point`, `double_integrator`,
+    /// `planar_quadrotor`, `quadrotor`.
     #[getter]
     fn kind(&self) -> String {
         self.dims().0
