@@ -525,49 +525,68 @@ where
     use tlqg_model::sym::{pack, sym_len};
     let model = b.problem.model();
     let k = b.problem.horizon();
-    // A probing trajectory: a gentle constant control from the start.
-    let u = nalgebra::SVector::<f64, NU>::from_element(
-        0.3 * b.problem.control_radius().unwrap_or(1.0) / (NU as f64).sqrt(),
-    );
+    // A probing trajectory from the start: each control a gentle
+    // oscillation at 0.3 of its natural scale around a small bias (zero
+    // mean for the most part, so that a vehicle whose controls are
+    // accelerations of angles does not tumble over the horizon).
+    let scale = b.problem.control_scale();
+    let controls: Vec<nalgebra::SVector<f64, NU>> = (0..k)
+        .map(|t| {
+            nalgebra::SVector::from_fn(|i, _| {
+                let phase = 2.0 * std::f64::consts::PI * t as f64 / 10.0 + i as f64;
+                0.3 * scale[i] * (0.3 + phase.sin())
+            })
+        })
+        .collect();
     let traj = model
-        .rollout(b.problem.start(), &vec![u; k])
+        .rollout(b.problem.start(), &controls)
         .map_err(|e| CliError::Solve(e.into()))?;
     let opts = tlqg_ad::FdOptions::default();
-    let mut worst: Vec<(String, f64)> = Vec::new();
-    let mut add = |s: check::CheckSummary| {
+    // Per check: the worst scaled error, and where (probe step, entry,
+    // exact and finite-difference values).
+    type Where = Option<(usize, (usize, usize), f64, f64)>;
+    let mut worst: Vec<(String, f64, Where)> = Vec::new();
+    let mut add = |t: usize, s: check::CheckSummary| {
         for c in s.0 {
-            let e = c
-                .report
-                .as_ref()
-                .map_or(f64::INFINITY, |r| r.max_scaled_err);
+            let (e, at) = match c.report.as_ref() {
+                Ok(r) => (
+                    r.max_scaled_err,
+                    r.worst.map(|ij| (t, ij, r.exact, r.numeric)),
+                ),
+                Err(_) => (f64::INFINITY, None),
+            };
             let name = c.what;
-            match worst.iter_mut().find(|(n, _)| *n == name) {
-                Some((_, w)) => *w = w.max(e),
-                None => worst.push((name, e)),
+            match worst.iter_mut().find(|(n, _, _)| *n == name) {
+                Some((_, w, wat)) => {
+                    if e > *w {
+                        *w = e;
+                        *wat = at;
+                    }
+                }
+                None => worst.push((name, e, at)),
             }
         }
     };
     let m = sym_len(NX);
     for t in (0..k).step_by((k / 8).max(1)) {
         let (x, xn, p) = (traj.states[t], traj.states[t + 1], traj.posteriors[t]);
-        add(check::dynamics(model.dynamics(), &x, &u, &opts));
-        add(check::sensor(model.sensor(), &xn, &opts));
+        let u = controls[t];
+        add(t, check::dynamics(model.dynamics(), &x, &u, &opts));
+        add(t, check::sensor(model.sensor(), &xn, &opts));
         let mut w = vec![0.0; 2 * NX + NU + m];
         w[..NX].copy_from_slice(x.as_slice());
         w[NX..NX + NU].copy_from_slice(u.as_slice());
         pack(&p, &mut w[NX + NU..NX + NU + m]);
         w[NX + NU + m..].copy_from_slice(xn.as_slice());
-        add(check::covariance_step(model, &w, &opts));
+        add(t, check::covariance_step(model, &w, &opts));
         let mut v = vec![0.0; NX + m + NU];
         v[..NX].copy_from_slice(xn.as_slice());
         pack(&traj.posteriors[t + 1], &mut v[NX..NX + m]);
         v[NX + m..].copy_from_slice(u.as_slice());
-        add(check::stage_cost::<_, NX, NU>(
-            b.problem.cost(),
-            t + 1,
-            &v,
-            &opts,
-        ));
+        add(
+            t,
+            check::stage_cost::<_, NX, NU>(b.problem.cost(), t + 1, &v, &opts),
+        );
     }
     let tol = 1e-6;
     say!(
@@ -575,13 +594,18 @@ where
         "derivative (worst over 8 points of a probe rollout)",
         "scaled error"
     );
-    for (name, e) in &worst {
+    for (name, e, at) in &worst {
         say!(
             "{name:<60} {e:>12.2e}{}",
             if *e > tol { "  FAIL" } else { "" }
         );
+        if let (true, Some((t, (i, j), exact, numeric))) = (*e > tol, at) {
+            say!(
+                "    at probe step {t}, entry ({i}, {j}): {exact:.9e}, finite differences {numeric:.9e}"
+            );
+        }
     }
-    let ok = worst.iter().all(|(_, e)| *e <= tol);
+    let ok = worst.iter().all(|(_, e, _)| *e <= tol);
     say!(
         "{}",
         if ok {

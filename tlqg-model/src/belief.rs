@@ -1230,28 +1230,42 @@ impl<D: Scalar, const NX: usize, const NU: usize> ModelDerivatives<D, NX, NU>
         let t = &self.0.dynamics;
         let (dx, du) = (lanes(x), lanes(u));
         // d/dz_k of sum_ij w_ij A_ij, with dA/dz_k lifted to first order.
-        let contract = |first: &SMatrix<f64, NX, NX>,
-                        by_x: &dyn Fn(usize) -> SMatrix<f64, NX, NX>,
-                        by_u: &dyn Fn(usize) -> SMatrix<f64, NX, NX>| {
-            let mut acc = D::from(0.0);
-            for j in 0..NX {
-                for i in 0..NX {
-                    let mut a = D::from(first[(i, j)]);
-                    for l in 0..NX {
-                        a += dx[l] * by_x(l)[(i, j)];
-                    }
-                    for l in 0..NU {
-                        a += du[l] * by_u(l)[(i, j)];
-                    }
-                    acc += w[(i, j)] * a;
-                }
-            }
-            acc
-        };
-        let gx = SVector::from_fn(|k, _| contract(&t.da[k], &|l| t.daa[k][l], &|l| t.dab[k][l]));
-        let gu = SVector::from_fn(|k, _| contract(&t.db[k], &|l| t.dab[l][k], &|l| t.dbb[k][l]));
+        let gx = SVector::from_fn(|k, _| {
+            contract_lifted(w, &t.da[k], |l| &t.daa[k][l], |l| &t.dab[k][l], &dx, &du)
+        });
+        let gu = SVector::from_fn(|k, _| {
+            contract_lifted(w, &t.db[k], |l| &t.dab[l][k], |l| &t.dbb[k][l], &dx, &du)
+        });
         (gx, gu)
     }
+}
+
+/// `sum_ij w_ij (first_ij + sum_l dx_l by_x(l)_ij + sum_l du_l by_u(l)_ij)`:
+/// one entry of [`Lifted`]'s contracted gradient. (The second derivatives
+/// are read by reference: a copy of each matrix per entry was most of the
+/// covariance Hessian's time at 12 states.)
+fn contract_lifted<'m, D: Scalar, const NX: usize, const NU: usize>(
+    w: &SMatrix<D, NX, NX>,
+    first: &SMatrix<f64, NX, NX>,
+    by_x: impl Fn(usize) -> &'m SMatrix<f64, NX, NX>,
+    by_u: impl Fn(usize) -> &'m SMatrix<f64, NX, NX>,
+    dx: &SVector<D, NX>,
+    du: &SVector<D, NU>,
+) -> D {
+    let mut acc = D::from(0.0);
+    for j in 0..NX {
+        for i in 0..NX {
+            let mut a = D::from(first[(i, j)]);
+            for l in 0..NX {
+                a += dx[l] * by_x(l)[(i, j)];
+            }
+            for l in 0..NU {
+                a += du[l] * by_u(l)[(i, j)];
+            }
+            acc += w[(i, j)] * a;
+        }
+    }
+    acc
 }
 
 /// A nominal belief trajectory: `K + 1` states and covariances, `K` controls.

@@ -148,6 +148,20 @@ impl Ldl {
         }
     }
 
+    /// Entries of `L` (strictly lower).
+    pub(crate) fn nnz_l(&self) -> usize {
+        self.lp[self.n]
+    }
+
+    /// Multiply-adds of a numeric factorisation (the sum of the squared
+    /// column counts of `L`).
+    pub(crate) fn multiply_adds(&self) -> f64 {
+        self.lp
+            .windows(2)
+            .map(|w| ((w[1] - w[0]) as f64).powi(2))
+            .sum()
+    }
+
     /// Numeric factorisation of the matrix with values `vals` (in the
     /// pattern given to [`Ldl::new`]). A pivot `d_k` with
     /// `signs[k] * d_k < eps` becomes `signs[k] * delta`; returns how many

@@ -73,6 +73,7 @@ mod settings;
 #[allow(unsafe_code)]
 mod sparse;
 mod sqp;
+mod supernodal;
 mod transcription;
 
 pub use error::SolveError;

@@ -1,7 +1,7 @@
 //! Building Problem 2: model, costs, constraints, horizon and initial belief.
 
 use crate::error::{SolveError, invalid};
-use nalgebra::SVector;
+use nalgebra::{SMatrix, SVector};
 use tlqg_model::{BeliefModel, Cost, Dynamics, Observation, Scalar};
 
 /// The goal ball `|x_K - x_g|_2 <= r_g` (problem.md; on the whole state).
@@ -162,6 +162,68 @@ impl<M, S, C, G, const NX: usize, const NU: usize> Problem<M, S, C, G, NX, NU> {
     /// State indices of the planar position used by keep-out zones.
     pub fn position_indices(&self) -> Option<(usize, usize)> {
         self.position
+    }
+}
+
+impl<M, S, C, G, const NX: usize, const NU: usize> Problem<M, S, C, G, NX, NU>
+where
+    M: Dynamics<NX, NU>,
+    S: Observation<NX>,
+    C: Cost<NX, NU>,
+{
+    /// The natural size of each control component, which the solver's
+    /// trust region, step measure and restoration proximity are in units
+    /// of: within the control ball of radius `r_u`, a vector of length
+    /// `r_u` whose components are inversely proportional to the square
+    /// root of the first stage cost's curvature in each control at the
+    /// start (`u = 0`, `P+_0`). Equal effort weights give `r_u / sqrt(NU)`
+    /// in every component; a control weighed a thousand times more than
+    /// another (a torque beside a thrust) gets a scale about thirty times
+    /// smaller, so that the first steps are of comparable size in every
+    /// component. Without a positive curvature in every component the
+    /// weights count as equal; with box bounds instead of a ball, half the
+    /// box's width; with neither, the same shape at length `sqrt(NU)`.
+    pub fn control_scale(&self) -> SVector<f64, NU> {
+        let rel = self.effort_shape();
+        SVector::from_fn(|i, _| {
+            if let Some(r) = self.control_radius {
+                r * rel[i]
+            } else if let Some(b) = &self.control_bounds {
+                let w = b.upper[i] - b.lower[i];
+                if w.is_finite() { 0.5 * w } else { 1.0 }
+            } else {
+                (NU as f64).sqrt() * rel[i]
+            }
+        })
+    }
+
+    /// A unit vector with components `1 / sqrt(c_i)`, `c_i` the first stage
+    /// cost's second derivative in control `i` at the start, `P+_0` and
+    /// `u = 0` (all `1 / sqrt(NU)` unless every `c_i` is positive and
+    /// finite).
+    fn effort_shape(&self) -> [f64; NU] {
+        use tlqg_ad::num_dual::{Dual2, second_derivative};
+        let equal = [1.0 / (NU as f64).sqrt(); NU];
+        let x: SVector<Dual2<f64>, NX> = self.start.map(Dual2::from);
+        let p: SMatrix<Dual2<f64>, NX, NX> = self.model.initial_covariance().map(Dual2::from);
+        let mut v = [0.0; NU];
+        for (i, vi) in v.iter_mut().enumerate() {
+            let (_, _, c) = second_derivative(
+                |d| {
+                    let u = SVector::<Dual2<f64>, NU>::from_fn(|j, _| {
+                        if j == i { d } else { Dual2::from(0.0) }
+                    });
+                    self.cost.stage(1, &x, &p, &u)
+                },
+                0.0,
+            );
+            if !(c.is_finite() && c > 0.0) {
+                return equal;
+            }
+            *vi = 1.0 / c.sqrt();
+        }
+        let norm = v.iter().map(|a| a * a).sum::<f64>().sqrt();
+        v.map(|a| a / norm)
     }
 }
 

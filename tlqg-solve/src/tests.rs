@@ -382,3 +382,36 @@ fn attempts_rank_by_certificate_then_objective_or_violation() {
     let converged_low = with(Status::Converged, 1.0, 0.0);
     assert!(rank(&converged_low, &set) > rank(&converged, &set));
 }
+
+/// The control scale follows the effort weights' shape inside the control
+/// ball: equal weights give `r_u / sqrt(NU)` exactly (the solver's steps
+/// are then as before the scale had a shape), a weight 100 times larger
+/// a scale 10 times smaller, and the vector's length stays `r_u`.
+#[test]
+fn control_scale_follows_the_effort_weights() {
+    let build = |w: [f64; 2]| {
+        let model = BeliefModel::new(
+            Unicycle { dt: 0.1 },
+            RangeBearing::new(vec![[1.2, 0.4]], 0.01, 0.1),
+            Noise::diagonal(1.0, [0.01; 3], [0.01; 3]),
+        )
+        .unwrap();
+        let cost = CostSum::paper(Matrix2::from_diagonal(&Vector2::new(w[0], w[1])));
+        Problem::builder(model, cost)
+            .horizon(10)
+            .start(Vector3::zeros())
+            .control_radius(1.5)
+            .build()
+            .unwrap()
+    };
+    let equal = build([0.02, 0.02]).control_scale();
+    assert_eq!(equal, Vector2::from_element(1.5 / 2f64.sqrt()));
+    let s = build([0.02, 2.0]).control_scale();
+    assert!((s[0] / s[1] - 10.0).abs() < 1e-12, "{s:?}");
+    assert!((s.norm() - 1.5).abs() < 1e-12, "{s:?}");
+    // No effort on a control: the components count as equal.
+    assert_eq!(
+        build([0.0, 0.02]).control_scale(),
+        Vector2::from_element(1.5 / 2f64.sqrt())
+    );
+}

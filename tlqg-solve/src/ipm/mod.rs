@@ -180,6 +180,14 @@ impl Clone for IpmBackend {
 }
 
 impl IpmBackend {
+    /// Whether the reduced system of the pattern it holds is factored by
+    /// faer's supernodal `LDL^T` (`Some(true)`, dense factors: models with
+    /// many states) or the up-looking one (`Some(false)`); `None` before
+    /// its first subproblem.
+    pub fn supernodal(&self) -> Option<bool> {
+        self.setup.as_ref().map(|s| s.ldl.is_supernodal())
+    }
+
     /// A backend with `settings`, checked.
     pub fn with_settings(settings: IpmSettings) -> Result<Self, SolveError> {
         settings.validate()?;

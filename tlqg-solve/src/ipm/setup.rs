@@ -5,9 +5,9 @@
 //! vectors.
 
 use super::active;
-use crate::ldl::Ldl;
 use crate::qp::{Cone, ConicQp};
 use crate::sparse::RowPattern;
+use crate::supernodal::Factor;
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::sparse::linalg::amd;
 use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
@@ -105,7 +105,7 @@ pub(super) struct Setup {
     pub(super) diag_pos: Vec<usize>,
     /// The factor, and the elimination order (`perm_inv[i]` is the
     /// position of unknown `i`).
-    pub(super) ldl: Ldl,
+    pub(super) ldl: Factor,
     pub(super) perm_inv: Vec<usize>,
     /// Expected pivot signs, in elimination order.
     pub(super) signs: Vec<i8>,
@@ -199,7 +199,11 @@ impl Setup {
         let p_full = p_rows(qp.p);
         let perm_inv = amd_order(nk, &pairs)?;
         let pos = Positions::new(nk, &pairs, &perm_inv, qp.p, &eq, &bc);
-        let ldl = Ldl::new(nk, &pos.k_colptr, &pos.k_rowidx);
+        let ldl = Factor::new(nk, &pos.k_colptr, &pos.k_rowidx, None);
+        let mut pos = pos;
+        if let Some(map) = ldl.value_map() {
+            pos.place(map);
+        }
         // Pivot signs in elimination order: positive for the primal
         // unknowns, negative for the equality multipliers.
         let mut signs = vec![1i8; nk];
@@ -594,6 +598,23 @@ impl Positions {
             bp,
             bp_distinct,
         }
+    }
+}
+
+impl Positions {
+    /// Moves every position to where the factor wants its value
+    /// (`map[q]`, see [`Factor::value_map`]).
+    fn place(&mut self, map: &[usize]) {
+        for v in [
+            &mut self.p_pos,
+            &mut self.e_pos,
+            &mut self.diag_pos,
+            &mut self.bp,
+            &mut self.bp_distinct,
+        ] {
+            v.iter_mut().for_each(|q| *q = map[*q]);
+        }
+        self.bp_distinct.sort_unstable();
     }
 }
 

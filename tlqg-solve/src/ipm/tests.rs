@@ -303,6 +303,79 @@ fn random_qps_match_clarabel() {
     assert_eq!(ipm.counts, (60, 0));
 }
 
+/// A subproblem with a dense Hessian block (the shape of a 12-state
+/// model's stage windows) is factored supernodally, and its solutions,
+/// warm and cold, match Clarabel's.
+#[test]
+fn dense_blocks_are_factored_supernodally_and_match_clarabel() {
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let (n, ne, nn) = (120, 30, 40);
+    let m: Vec<Vec<f64>> = (0..n)
+        .map(|_| (0..n).map(|_| rng.random_range(-1.0..1.0)).collect())
+        .collect();
+    let mut pt = Vec::new();
+    for j in 0..n {
+        for i in 0..=j {
+            let mut v: f64 = (0..n).map(|r| m[r][i] * m[r][j]).sum::<f64>() / n as f64;
+            if i == j {
+                v += 0.1;
+            }
+            pt.push(Triplet::new(i, j, v));
+        }
+    }
+    let x0: Vec<f64> = (0..n).map(|_| rng.random_range(-1.0..1.0)).collect();
+    let (mut at, mut b) = (Vec::new(), vec![0.0; ne + nn]);
+    for r in 0..ne + nn {
+        for j in 0..n {
+            if rng.random_range(0.0..1.0) < 0.1 || j == r % n {
+                let v = rng.random_range(-1.0..1.0);
+                at.push(Triplet::new(r, j, v));
+                b[r] += v * x0[j];
+            }
+        }
+        if r >= ne {
+            b[r] += rng.random_range(0.0..0.5);
+        }
+    }
+    let p = SparseColMat::try_new_from_triplets(n, n, &pt).unwrap();
+    let a = SparseColMat::try_new_from_triplets(ne + nn, n, &at).unwrap();
+    let mut ipm = IpmBackend {
+        settings: IpmSettings {
+            fallback: false,
+            ..IpmSettings::default()
+        },
+        ..IpmBackend::default()
+    };
+    let mut clar = ClarabelBackend::default();
+    let cones = [Cone::Zero(ne), Cone::Nonneg(nn)];
+    for shift in [0.0, 0.3] {
+        let q: Vec<f64> = (0..n).map(|i| ((i as f64) * 0.7 + shift).sin()).collect();
+        let qp = ConicQp {
+            p: p.as_ref(),
+            q: &q,
+            a: a.as_ref(),
+            b: &b,
+            cones: &cones,
+        };
+        let (s, c) = (ipm.solve(&qp), clar.solve(&qp));
+        assert_eq!(s.status, QpStatus::Solved);
+        assert_eq!(c.status, QpStatus::Solved);
+        let size = 1.0 + inf_norm(&s.z) + inf_norm(&s.x);
+        assert!(kkt(&qp, &s.x, &s.z) < 1e-8 * size);
+        let (js, jc) = (objective(&qp, &s.x), objective(&qp, &c.x));
+        assert!((js - jc).abs() < 1e-7 * (1.0 + jc.abs()), "{js} vs {jc}");
+    }
+    let setup = ipm.setup.as_ref().expect("the pattern analysis is kept");
+    assert!(
+        setup.ldl.is_supernodal(),
+        "a dense block goes to the supernodal factor"
+    );
+    // Paper-car-like sparsity stays with the up-looking factor.
+    let r = random_qp(3, 1.0);
+    ipm.solve(&r.qp());
+    assert!(!ipm.setup.as_ref().unwrap().ldl.is_supernodal());
+}
+
 /// Cones in any order: the non-negative rows are gathered ahead of the
 /// second-order blocks internally, and the answer comes back in the
 /// caller's row order (here bit for bit that of the same rows in the

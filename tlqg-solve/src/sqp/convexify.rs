@@ -130,7 +130,8 @@ where
     /// left in `sweep`: returns, per stage, a positive semidefinite
     /// Hessian block over `(x_{t-1}, P_{t-1}, u_{t-1})` and a linear
     /// correction, such that on the linearised dynamics the QP objective
-    /// equals the exact one plus `mu/2 |du|^2`. Fails when, with this
+    /// equals the exact one plus `mu/2 sum_i sw_i du_i^2` (`sw`:
+    /// `Sqp::shift_weight`, one for equal control scales). Fails when, with this
     /// `mu`, a stage's reduced Hessian in the controls is not safely
     /// positive definite (the caller raises `mu`).
     pub(crate) fn convexify(
@@ -158,7 +159,9 @@ where
         let mut ok = true;
         for t in (1..=l.k).rev() {
             stage_quadratic::<NX, NU>(&prep, t, &v, &mut ws);
-            let Some((quu, chol)) = reduced_control_hessian::<NU>(&ws.q, ns, mu) else {
+            let Some((quu, chol)) =
+                reduced_control_hessian::<NU>(&ws.q, ns, mu, &self.shift_weight)
+            else {
                 ok = false;
                 break;
             };
@@ -331,7 +334,7 @@ fn stage_quadratic<const NX: usize, const NU: usize>(
     }
 }
 
-/// The reduced Hessian in the controls, `Q_uu + mu I` of the stage's `q`
+/// The reduced Hessian in the controls, `Q_uu + mu diag(sw)` of the stage's `q`
 /// (`ns` augmented states, then the controls), and its Cholesky factor,
 /// if it is safely positive definite: finite, and its smallest eigenvalue
 /// above a margin (`Q_uu - margin I` has a Cholesky factor too).
@@ -340,10 +343,11 @@ fn reduced_control_hessian<const NU: usize>(
     q: &[f64],
     ns: usize,
     mu: f64,
+    sw: &[f64; NU],
 ) -> Option<(SMatrix<f64, NU, NU>, Cholesky<f64, Const<NU>>)> {
     let nz = ns + NU;
     let quu = SMatrix::<f64, NU, NU>::from_fn(|i, j| {
-        q[ns + i + (ns + j) * nz] + if i == j { mu } else { 0.0 }
+        q[ns + i + (ns + j) * nz] + if i == j { mu * sw[i] } else { 0.0 }
     });
     if !quu.iter().all(|v| v.is_finite()) {
         return None;

@@ -91,9 +91,13 @@ pub(crate) struct Sqp<'a, M, S, C, G, const NX: usize, const NU: usize> {
     pub(crate) skip_aug: Vec<usize>,
     /// Trust-region radius on the controls, in units of `control_scale`.
     pub(crate) radius: f64,
-    /// Per-component control scale: `r_u / sqrt(NU)`, else half the box
-    /// width, else 1.
+    /// Per-component control scale ([`Problem::control_scale`]).
     pub(crate) control_scale: [f64; NU],
+    /// The convexification shift's weight per control, `mean(s^2) / s_i^2`
+    /// for the control scale `s`: the shift `mu/2 sum_i sw_i du_i^2` is
+    /// then the same in every component's natural units (all ones for
+    /// equal scales).
+    pub(crate) shift_weight: [f64; NU],
 
     /// Feedback gains `du = -K ds` of the last convexification sweep.
     pub(crate) gains: Vec<DMatrix<f64>>,
@@ -175,7 +179,8 @@ where
             gaps: 0.0,
             skip_aug: Vec::new(),
             radius: set.trust_region_init,
-            control_scale: control_scale(prob),
+            control_scale: prob.control_scale().into(),
+            shift_weight: shift_weight(&prob.control_scale().into()),
             a_sym,
             a_ord,
             p_sym,
@@ -251,22 +256,13 @@ where
     }
 }
 
-/// The natural size of each control component (see `Sqp::control_scale`).
-pub(super) fn control_scale<M, S, C, G, const NX: usize, const NU: usize>(
-    prob: &Problem<M, S, C, G, NX, NU>,
-) -> [f64; NU] {
-    let mut s = [1.0; NU];
-    for i in 0..NU {
-        if let Some(r) = prob.control_radius {
-            s[i] = r / (NU as f64).sqrt();
-        } else if let Some(b) = &prob.control_bounds {
-            let w = b.upper[i] - b.lower[i];
-            if w.is_finite() {
-                s[i] = 0.5 * w;
-            }
-        }
+/// `mean(s^2) / s_i^2` (see `Sqp::shift_weight`).
+fn shift_weight<const NU: usize>(s: &[f64; NU]) -> [f64; NU] {
+    if s.iter().all(|&v| v == s[0]) {
+        return [1.0; NU];
     }
-    s
+    let mean = s.iter().map(|v| v * v).sum::<f64>() / NU as f64;
+    s.map(|v| mean / (v * v))
 }
 
 /// The parts of an initial guess for horizon `k`, checked: the controls,
