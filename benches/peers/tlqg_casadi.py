@@ -20,9 +20,10 @@ Two modes:
   solve_time_s, wall_time_s).
 
 * --scenario FILE [FILE ...]: any scenario file of the project's format
-  (docs/scenario.md: unicycle, bicycle, point, double_integrator;
-  range_bearing and position sensors, stacked; keep-out zones with margins;
-  goal margin; control weights; eps; K). Writes one JSON line per file, on
+  (docs/scenario.md: unicycle, bicycle, point, double_integrator,
+  planar_quadrotor, quadrotor; range_bearing, position,
+  range_bearing_elevation and position3 sensors, stacked; keep-out zones
+  with margins; goal margin; control weights; eps; K). Writes one JSON line per file, on
   stdout or appended to --jsonl: file, status (IPOPT's return status),
   success (status is Solve_Succeeded), J (re-evaluated by the independent
   numpy rollout of scenario_model.py at IPOPT's controls), J_ipopt (IPOPT's
