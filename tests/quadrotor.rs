@@ -1,7 +1,8 @@
 //! The quadrotor scenarios (6 and 12 states, 3D sensors): the planar one
 //! plans to convergence and the 12-state one through a bounded solve, with
 //! the objective re-derived by an independent rollout,
-//! `tlqg check` passes on them, and bad quadrotor files name the field.
+//! `tlqg check` passes on the planar one and runs on the 12-state one,
+//! and bad quadrotor files name the field.
 
 use crate::solver::rederive;
 use tlqg::model::Dynamics;
@@ -96,24 +97,53 @@ fn quadrotor_bounded_solve_is_finite_and_rederived() {
 
 #[test]
 fn tlqg_check_passes_on_the_planar_quadrotor_scenario() {
-    // (Not yet the 12-state file: `tlqg check`'s probe rollout tumbles it
-    // until the covariance loses definiteness; see docs/reliability.md.)
-    {
-        let file = "planar_quadrotor.toml";
-        let path = format!("{}/scenarios/{file}", env!("CARGO_MANIFEST_DIR"));
-        let out = std::process::Command::new(env!("CARGO_BIN_EXE_tlqg"))
-            .args(["check", &path])
-            .output()
-            .expect("runs");
-        let stdout = String::from_utf8_lossy(&out.stdout);
-        assert_eq!(
-            out.status.code(),
-            Some(0),
-            "{file}: {stdout}{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-        assert!(stdout.contains("all derivatives agree"), "{file}: {stdout}");
+    let (code, stdout) = tlqg_check("planar_quadrotor.toml");
+    assert_eq!(code, Some(0), "{stdout}");
+    assert!(stdout.contains("all derivatives agree"), "{stdout}");
+}
+
+/// On the 12-state file the probe rollout stays finite and positive
+/// definite (it once tumbled the vehicle into an indefinite covariance):
+/// every derivative agrees with finite differences except the covariance
+/// step's Hessian, where the central differences of a large gradient lose
+/// about 4e-6 to rounding while the automatic paths agree with each other
+/// to 1e-13 (docs/reliability.md); the failing lines name their entry.
+#[test]
+fn tlqg_check_runs_on_the_quadrotor_scenario() {
+    let (code, stdout) = tlqg_check("quadrotor.toml");
+    assert_eq!(code, Some(1), "{stdout}");
+    for line in stdout.lines().filter(|l| l.ends_with("FAIL")) {
+        assert!(line.starts_with("covariance step: Hessian ("), "{stdout}");
+        let err: f64 = line
+            .split_whitespace()
+            .rev()
+            .nth(1)
+            .unwrap()
+            .parse()
+            .unwrap();
+        assert!(err < 1e-4, "{stdout}");
     }
+    for check in ["vs forward", "vs lifted", "on the recorded sweeps"] {
+        let line = stdout.lines().find(|l| l.contains(check)).expect(check);
+        let err: f64 = line.split_whitespace().last().unwrap().parse().unwrap();
+        assert!(err < 1e-10, "{line}");
+    }
+    assert!(stdout.contains("at probe step"), "{stdout}");
+}
+
+/// `tlqg check scenarios/FILE`: the exit code and stdout.
+fn tlqg_check(file: &str) -> (Option<i32>, String) {
+    let path = format!("{}/scenarios/{file}", env!("CARGO_MANIFEST_DIR"));
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_tlqg"))
+        .args(["check", &path])
+        .output()
+        .expect("runs");
+    let all = format!(
+        "{file}: {}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    (out.status.code(), all)
 }
 
 /// Each edit of a quadrotor file: rejected with the field (and the words).

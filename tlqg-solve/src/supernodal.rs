@@ -31,7 +31,7 @@ pub(crate) enum Factor {
     /// Row by row, scalar (small supernodes).
     UpLooking(Ldl),
     /// faer's supernodal factor (wide supernodes).
-    Supernodal(Box<Supernodal>),
+    Supernodal(Supernodal),
 }
 
 impl Factor {
@@ -40,12 +40,12 @@ impl Factor {
     pub(crate) fn new(n: usize, col_ptr: &[usize], row_idx: &[usize], force: Option<bool>) -> Self {
         let ldl = Ldl::new(n, col_ptr, row_idx);
         let dense = ldl.multiply_adds() >= SUPERNODAL_DENSITY * ldl.nnz_l().max(1) as f64;
-        if force.unwrap_or(dense) {
-            if let Some(s) = Supernodal::new(n, col_ptr, row_idx) {
-                return Self::Supernodal(Box::new(s));
+        match force.unwrap_or(dense) {
+            true => {
+                Supernodal::new(n, col_ptr, row_idx).map_or(Self::UpLooking(ldl), Self::Supernodal)
             }
+            false => Self::UpLooking(ldl),
         }
-        Self::UpLooking(ldl)
     }
 
     /// Whether this is the supernodal factor.
