@@ -184,13 +184,21 @@ where
     /// weights count as equal; with box bounds instead of a ball, half the
     /// box's width; with neither, the same shape at length `sqrt(NU)`.
     pub fn control_scale(&self) -> SVector<f64, NU> {
+        // (Equal weights: exactly the scale of the unshaped rule.)
         let rel = self.effort_shape();
+        let equal = rel.iter().all(|&v| v == rel[0]);
         SVector::from_fn(|i, _| {
             if let Some(r) = self.control_radius {
-                r * rel[i]
+                if equal {
+                    r / (NU as f64).sqrt()
+                } else {
+                    r * rel[i]
+                }
             } else if let Some(b) = &self.control_bounds {
                 let w = b.upper[i] - b.lower[i];
                 if w.is_finite() { 0.5 * w } else { 1.0 }
+            } else if equal {
+                1.0
             } else {
                 (NU as f64).sqrt() * rel[i]
             }
@@ -221,6 +229,9 @@ where
                 return equal;
             }
             *vi = 1.0 / c.sqrt();
+        }
+        if v.iter().all(|&a| a == v[0]) {
+            return equal;
         }
         let norm = v.iter().map(|a| a * a).sum::<f64>().sqrt();
         v.map(|a| a / norm)
