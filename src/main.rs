@@ -599,7 +599,9 @@ where
             "{name:<60} {e:>12.2e}{}",
             if *e > tol { "  FAIL" } else { "" }
         );
-        if let (true, Some((t, (i, j), exact, numeric))) = (*e > tol, at) {
+        if *e > tol
+            && let Some((t, (i, j), exact, numeric)) = at
+        {
             say!(
                 "    at probe step {t}, entry ({i}, {j}): {exact:.9e}, finite differences {numeric:.9e}"
             );

@@ -185,33 +185,28 @@ where
     /// box's width; with neither, the same shape at length `sqrt(NU)`.
     pub fn control_scale(&self) -> SVector<f64, NU> {
         // (Equal weights: exactly the scale of the unshaped rule.)
-        let rel = self.effort_shape();
-        let equal = rel.iter().all(|&v| v == rel[0]);
-        SVector::from_fn(|i, _| {
-            if let Some(r) = self.control_radius {
-                if equal {
-                    r / (NU as f64).sqrt()
-                } else {
-                    r * rel[i]
+        let shape = self.effort_shape();
+        let root = (NU as f64).sqrt();
+        SVector::from_fn(
+            |i, _| match (self.control_radius, &self.control_bounds, shape) {
+                (Some(r), _, Some(rel)) => r * rel[i],
+                (Some(r), _, None) => r / root,
+                (None, Some(b), _) => {
+                    let w = b.upper[i] - b.lower[i];
+                    if w.is_finite() { 0.5 * w } else { 1.0 }
                 }
-            } else if let Some(b) = &self.control_bounds {
-                let w = b.upper[i] - b.lower[i];
-                if w.is_finite() { 0.5 * w } else { 1.0 }
-            } else if equal {
-                1.0
-            } else {
-                (NU as f64).sqrt() * rel[i]
-            }
-        })
+                (None, None, Some(rel)) => root * rel[i],
+                (None, None, None) => 1.0,
+            },
+        )
     }
 
     /// A unit vector with components `1 / sqrt(c_i)`, `c_i` the first stage
     /// cost's second derivative in control `i` at the start, `P+_0` and
-    /// `u = 0` (all `1 / sqrt(NU)` unless every `c_i` is positive and
-    /// finite).
-    fn effort_shape(&self) -> [f64; NU] {
+    /// `u = 0`; `None` when the `c_i` are all equal, or not all positive
+    /// and finite (the weights count as equal).
+    fn effort_shape(&self) -> Option<[f64; NU]> {
         use tlqg_ad::num_dual::{Dual2, second_derivative};
-        let equal = [1.0 / (NU as f64).sqrt(); NU];
         let x: SVector<Dual2<f64>, NX> = self.start.map(Dual2::from);
         let p: SMatrix<Dual2<f64>, NX, NX> = self.model.initial_covariance().map(Dual2::from);
         let mut v = [0.0; NU];
@@ -226,15 +221,15 @@ where
                 0.0,
             );
             if !(c.is_finite() && c > 0.0) {
-                return equal;
+                return None;
             }
             *vi = 1.0 / c.sqrt();
         }
         if v.iter().all(|&a| a == v[0]) {
-            return equal;
+            return None;
         }
         let norm = v.iter().map(|a| a * a).sum::<f64>().sqrt();
-        v.map(|a| a / norm)
+        Some(v.map(|a| a / norm))
     }
 }
 

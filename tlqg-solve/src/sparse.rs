@@ -98,6 +98,19 @@ impl RowPattern {
     }
 }
 
+/// Bucket pointers of `keys` (each below `n`): `ptr[k]..ptr[k + 1]` is
+/// where key `k`'s entries go when laid out by key, in order of arrival.
+pub(crate) fn starts(n: usize, keys: impl IntoIterator<Item = usize>) -> Vec<usize> {
+    let mut ptr = vec![0usize; n + 1];
+    for k in keys {
+        ptr[k + 1] += 1;
+    }
+    for k in 0..n {
+        ptr[k + 1] += ptr[k];
+    }
+    ptr
+}
+
 #[cfg(test)]
 mod tests {
     use super::RowPattern;

@@ -12,6 +12,7 @@
 //! signs and dynamic regularisation either way.
 
 use crate::ldl::Ldl;
+use crate::sparse::starts;
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::ldlt::factor::{LdltParams, LdltRegularization};
 use faer::sparse::linalg::cholesky::{simplicial, supernodal};
@@ -143,13 +144,7 @@ impl Supernodal {
         // The transpose of the upper pattern, remembering where each entry
         // came from.
         let nnz = row_idx.len();
-        let mut lo_ptr = vec![0usize; n + 1];
-        for &i in row_idx {
-            lo_ptr[i + 1] += 1;
-        }
-        for i in 0..n {
-            lo_ptr[i + 1] += lo_ptr[i];
-        }
+        let lo_ptr = starts(n, row_idx.iter().copied());
         let mut next = lo_ptr.clone();
         let (mut lo_idx, mut upper_to_lower) = (vec![0usize; nnz], vec![0usize; nnz]);
         for j in 0..n {
@@ -229,6 +224,8 @@ impl Supernodal {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
 
     /// A random quasi-definite matrix `[H + I, A'; A, -d I]` with a banded
     /// `H`, in upper CSC form.
@@ -238,13 +235,8 @@ mod tests {
         seed: u64,
     ) -> (usize, Vec<usize>, Vec<usize>, Vec<f64>, Vec<i8>) {
         let n = nh + ne;
-        let mut s = seed;
-        let mut rnd = || {
-            s = s
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            ((s >> 11) as f64 / (1u64 << 53) as f64) - 0.5
-        };
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut rnd = || rng.random_range(-0.5..0.5);
         let mut dense = vec![0.0; n * n];
         for j in 0..nh {
             for i in j.saturating_sub(20)..=j {

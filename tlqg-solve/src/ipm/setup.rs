@@ -6,7 +6,7 @@
 
 use super::active;
 use crate::qp::{Cone, ConicQp};
-use crate::sparse::RowPattern;
+use crate::sparse::{RowPattern, starts};
 use crate::supernodal::Factor;
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::sparse::linalg::amd;
@@ -198,9 +198,8 @@ impl Setup {
         let pairs = reduced_pairs(qp.p, &eq, &bc)?;
         let p_full = p_rows(qp.p);
         let perm_inv = amd_order(nk, &pairs)?;
-        let pos = Positions::new(nk, &pairs, &perm_inv, qp.p, &eq, &bc);
+        let mut pos = Positions::new(nk, &pairs, &perm_inv, qp.p, &eq, &bc);
         let ldl = Factor::new(nk, &pos.k_colptr, &pos.k_rowidx, None);
-        let mut pos = pos;
         if let Some(map) = ldl.value_map() {
             pos.place(map);
         }
@@ -599,9 +598,7 @@ impl Positions {
             bp_distinct,
         }
     }
-}
 
-impl Positions {
     /// Moves every position to where the factor wants its value
     /// (`map[q]`, see [`Factor::value_map`]).
     fn place(&mut self, map: &[usize]) {
@@ -677,19 +674,6 @@ impl Work {
             active: None,
         }
     }
-}
-
-/// Bucket pointers of `keys` (each below `n`): `ptr[k]..ptr[k + 1]` is
-/// where key `k`'s entries go when laid out by key, in order of arrival.
-pub(super) fn starts(n: usize, keys: impl IntoIterator<Item = usize>) -> Vec<usize> {
-    let mut ptr = vec![0usize; n + 1];
-    for k in keys {
-        ptr[k + 1] += 1;
-    }
-    for k in 0..n {
-        ptr[k + 1] += ptr[k];
-    }
-    ptr
 }
 
 /// The upper-triangle CSC pattern of `pairs` (`(row, col)`, `row <= col`,

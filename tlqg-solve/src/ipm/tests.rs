@@ -3,7 +3,7 @@
 use super::cones::*;
 use super::setup::upper_csc;
 use super::*;
-use crate::qp::{Cone, ConicQp, QpStatus};
+use crate::qp::{Cone, ConicQp, QpSolution, QpStatus};
 use faer::sparse::SparseColMatRef;
 use faer::sparse::{SparseColMat, Triplet};
 use proptest::prelude::*;
@@ -82,8 +82,15 @@ struct RandomQp {
 }
 
 fn random_qp(seed: u64, scale: f64) -> RandomQp {
+    random_qp_sized(seed, scale, (8, 3, 5), 0.5)
+}
+
+/// [`random_qp`] with `n` unknowns, `ne` equality and `nn` non-negative
+/// rows (`dims`) and each row's entries present with probability
+/// `density` (and on the diagonal `j = r mod n`).
+fn random_qp_sized(seed: u64, scale: f64, dims: (usize, usize, usize), density: f64) -> RandomQp {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let (n, ne, nn) = (8, 3, 5);
+    let (n, ne, nn) = dims;
     let m: Vec<Vec<f64>> = (0..n)
         .map(|_| (0..n).map(|_| rng.random_range(-1.0..1.0)).collect())
         .collect();
@@ -104,7 +111,7 @@ fn random_qp(seed: u64, scale: f64) -> RandomQp {
     for r in 0..rows {
         let mut ax = 0.0;
         for j in 0..n {
-            if rng.random_range(0.0..1.0) < 0.5 || j == r % n {
+            if rng.random_range(0.0..1.0) < density || j == r % n {
                 let v = rng.random_range(-1.0..1.0);
                 at.push(Triplet::new(r, j, v));
                 ax += v * x0[j];
@@ -139,6 +146,29 @@ impl RandomQp {
             cones: &self.cones,
         }
     }
+}
+
+/// Solves `qp` here and by Clarabel: both solved, this one to a KKT
+/// residual below `1e-8` of its size, at Clarabel's objective to `1e-7`.
+/// Returns both solutions, this one's residual and its size.
+fn solve_both(
+    ipm: &mut IpmBackend,
+    clar: &mut ClarabelBackend,
+    qp: &ConicQp<'_>,
+    what: &str,
+) -> (QpSolution, QpSolution, f64, f64) {
+    let (a, c) = (ipm.solve(qp), clar.solve(qp));
+    assert_eq!(a.status, QpStatus::Solved, "{what}");
+    assert_eq!(c.status, QpStatus::Solved, "{what}");
+    let res = kkt(qp, &a.x, &a.z);
+    let size = 1.0 + inf_norm(&a.z) + inf_norm(&a.x);
+    assert!(res < 1e-8 * size, "{what}: KKT residual {res:e}");
+    let (ja, jc) = (objective(qp, &a.x), objective(qp, &c.x));
+    assert!(
+        (ja - jc).abs() < 1e-7 * (1.0 + jc.abs()),
+        "{what}: {ja} vs {jc}"
+    );
+    (a, c, res, size)
 }
 
 /// The KKT residuals of `(x, z)` for `qp`: stationarity, primal
@@ -273,18 +303,7 @@ fn random_qps_match_clarabel() {
         let scale = 10f64.powi((seed % 7) as i32 - 3);
         let r = random_qp(seed, scale);
         let qp = r.qp();
-        let a = ipm.solve(&qp);
-        let c = clar.solve(&qp);
-        assert_eq!(a.status, QpStatus::Solved, "seed {seed}");
-        assert_eq!(c.status, QpStatus::Solved, "seed {seed}");
-        let res = kkt(&qp, &a.x, &a.z);
-        let size = 1.0 + inf_norm(&a.z) + inf_norm(&a.x);
-        assert!(res < 1e-8 * size, "seed {seed}: KKT residual {res:e}");
-        let (ja, jc) = (objective(&qp, &a.x), objective(&qp, &c.x));
-        assert!(
-            (ja - jc).abs() < 1e-7 * (1.0 + jc.abs()),
-            "seed {seed}: {ja} vs {jc}"
-        );
+        let (a, c, res, size) = solve_both(&mut ipm, &mut clar, &qp, &format!("seed {seed}"));
         // The objective is (0.1 scale)-strongly convex, so two points
         // with KKT residuals r are within about sqrt(r size / (0.1 scale))
         // of the solution.
@@ -308,37 +327,7 @@ fn random_qps_match_clarabel() {
 /// warm and cold, match Clarabel's.
 #[test]
 fn dense_blocks_are_factored_supernodally_and_match_clarabel() {
-    let mut rng = ChaCha8Rng::seed_from_u64(11);
-    let (n, ne, nn) = (120, 30, 40);
-    let m: Vec<Vec<f64>> = (0..n)
-        .map(|_| (0..n).map(|_| rng.random_range(-1.0..1.0)).collect())
-        .collect();
-    let mut pt = Vec::new();
-    for j in 0..n {
-        for i in 0..=j {
-            let mut v: f64 = (0..n).map(|r| m[r][i] * m[r][j]).sum::<f64>() / n as f64;
-            if i == j {
-                v += 0.1;
-            }
-            pt.push(Triplet::new(i, j, v));
-        }
-    }
-    let x0: Vec<f64> = (0..n).map(|_| rng.random_range(-1.0..1.0)).collect();
-    let (mut at, mut b) = (Vec::new(), vec![0.0; ne + nn]);
-    for r in 0..ne + nn {
-        for j in 0..n {
-            if rng.random_range(0.0..1.0) < 0.1 || j == r % n {
-                let v = rng.random_range(-1.0..1.0);
-                at.push(Triplet::new(r, j, v));
-                b[r] += v * x0[j];
-            }
-        }
-        if r >= ne {
-            b[r] += rng.random_range(0.0..0.5);
-        }
-    }
-    let p = SparseColMat::try_new_from_triplets(n, n, &pt).unwrap();
-    let a = SparseColMat::try_new_from_triplets(ne + nn, n, &at).unwrap();
+    let r = random_qp_sized(11, 1.0, (120, 30, 40), 0.1);
     let mut ipm = IpmBackend {
         settings: IpmSettings {
             fallback: false,
@@ -347,23 +336,11 @@ fn dense_blocks_are_factored_supernodally_and_match_clarabel() {
         ..IpmBackend::default()
     };
     let mut clar = ClarabelBackend::default();
-    let cones = [Cone::Zero(ne), Cone::Nonneg(nn)];
+    // Cold, then warm from the first solution.
     for shift in [0.0, 0.3] {
-        let q: Vec<f64> = (0..n).map(|i| ((i as f64) * 0.7 + shift).sin()).collect();
-        let qp = ConicQp {
-            p: p.as_ref(),
-            q: &q,
-            a: a.as_ref(),
-            b: &b,
-            cones: &cones,
-        };
-        let (s, c) = (ipm.solve(&qp), clar.solve(&qp));
-        assert_eq!(s.status, QpStatus::Solved);
-        assert_eq!(c.status, QpStatus::Solved);
-        let size = 1.0 + inf_norm(&s.z) + inf_norm(&s.x);
-        assert!(kkt(&qp, &s.x, &s.z) < 1e-8 * size);
-        let (js, jc) = (objective(&qp, &s.x), objective(&qp, &c.x));
-        assert!((js - jc).abs() < 1e-7 * (1.0 + jc.abs()), "{js} vs {jc}");
+        let q: Vec<f64> = r.q.iter().map(|v| v + shift).collect();
+        let qp = ConicQp { q: &q, ..r.qp() };
+        solve_both(&mut ipm, &mut clar, &qp, &format!("shift {shift}"));
     }
     let setup = ipm.setup.as_ref().expect("the pattern analysis is kept");
     assert!(

@@ -150,6 +150,7 @@ where
         let stages = (0..lay.k).map(|_| StageCache::new(&lay, NX, NU)).collect();
         let (a_sym, a_ord) = empty_pattern();
         let (p_sym, p_ord) = empty_pattern();
+        let control_scale: [f64; NU] = prob.control_scale().into();
         let mut s = Self {
             prob,
             set,
@@ -179,8 +180,8 @@ where
             gaps: 0.0,
             skip_aug: Vec::new(),
             radius: set.trust_region_init,
-            control_scale: prob.control_scale().into(),
-            shift_weight: shift_weight(&prob.control_scale().into()),
+            control_scale,
+            shift_weight: shift_weight(&control_scale),
             a_sym,
             a_ord,
             p_sym,
