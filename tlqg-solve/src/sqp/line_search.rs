@@ -17,6 +17,12 @@ const CRAWL_ITERATIONS: usize = 10;
 /// excessive.
 const PENALTY_EXCESS: f64 = 10.0;
 
+/// Iterates within this multiple of the primal tolerance count as feasible
+/// for the crawl test of `Sqp::reset_excess_penalty`: the second-order
+/// violation that the rollouts leave on curved constraints keeps an iterate
+/// just above the tolerance while it crawls.
+const NEAR_FEASIBLE: f64 = 100.0;
+
 /// The trust region never shrinks below this (in units of the control scale).
 const MIN_RADIUS: f64 = 1e-8;
 
@@ -194,13 +200,13 @@ where
     /// makes every feasible step pay for its second-order violation many
     /// times over: the line search and the trust region then cut the steps
     /// to ~1e-4 for hundreds of iterations (Maratos-like). After
-    /// [`CRAWL_ITERATIONS`] feasible steps in a row (counted in `crawl`)
+    /// [`CRAWL_ITERATIONS`] (near-)feasible steps in a row (counted in `crawl`)
     /// that were cut (`alpha < 1`) or held at the radius, the penalty comes
     /// back to twice the multipliers (or the initial weight); the usual
     /// rules raise it again if it is then too small.
     pub(super) fn reset_excess_penalty(&mut self, crawl: &mut usize, alpha: f64, at_radius: bool) {
         let set = self.set;
-        if (alpha < 1.0 || at_radius) && self.meas.primal_inf <= set.tol_primal {
+        if (alpha < 1.0 || at_radius) && self.meas.primal_inf <= NEAR_FEASIBLE * set.tol_primal {
             *crawl += 1;
         } else {
             *crawl = 0;
