@@ -255,6 +255,9 @@ impl<const NX: usize> Observation<NX> for ScenarioSensor {
     fn singularity(&self, x: &SVector<f64, NX>) -> Option<String> {
         each_sensor!(self, |s| s.singularity(x))
     }
+    fn beacons(&self) -> Vec<[f64; 2]> {
+        each_sensor!(self, |s| Observation::<NX>::beacons(s))
+    }
     fn validate(&self) -> Result<(), ModelError> {
         each_sensor!(self, |s| Observation::<NX>::validate(s))
     }

@@ -566,7 +566,7 @@ fn converges_across_noise_scales() {
 }
 
 /// At four times the paper's noise (K = 30) the feedback trial steps crawl
-/// and neither the default nor the detour guesses converge with them;
+/// and neither the default nor the detour and via guesses converge with them;
 /// `solve`'s last round, open-loop trial steps, converges to a certified
 /// optimum.
 #[test]
@@ -575,9 +575,11 @@ fn large_noise_converges_through_the_open_loop_retry() {
     let set = Settings::default();
     let plan = solve(&problem, &set).unwrap();
     assert_eq!(plan.status, Status::Converged, "{}", plan.status);
-    // All six starts were made: the converged plan is from the open-loop
-    // round (the feedback rounds stop at their first converged plan).
-    assert_eq!(plan.attempts, 6);
+    // All ten starts were made (the default, two detours and the two via
+    // guesses of paper-car's landmarks, then the open-loop round of all
+    // five): the converged plan is from the open-loop round (the feedback
+    // rounds stop at their first converged plan).
+    assert_eq!(plan.attempts, 10);
     let r = &plan.residuals;
     assert!(r.primal_inf <= 1e-8, "{r:?}");
     assert!(
@@ -617,7 +619,8 @@ impl tlqg::solve::Observer for Attempts {
 }
 
 /// With `multistart`, `solve` also starts from the two detour guesses and
-/// keeps the best converged plan: three attempts instead of one, never
+/// the screened via-beacon guesses and keeps the best converged plan: four
+/// attempts instead of one, never
 /// worse than the default guess's plan, and at low noise (eps = 0.1,
 /// K = 40) a better local optimum than the default guess's.
 #[test]
@@ -641,13 +644,15 @@ fn multistart_keeps_the_best_local_optimum() {
     let (single, one) = run(false);
     let (multi, three) = run(true);
     assert_eq!(one.ends.len(), 1, "{:?}", one.ends);
-    assert_eq!(three.ends.len(), 3, "{:?}", three.ends);
+    // The default guess, the two detours and the via guesses whose
+    // rollouts start below the default plan's objective (one here).
+    assert_eq!(three.ends.len(), 4, "{:?}", three.ends);
     // The plans count their starts and the iterations over all of them.
     assert_eq!(
         (single.attempts, single.total_iterations),
         (1, single.iterations)
     );
-    assert_eq!(multi.attempts, 3);
+    assert_eq!(multi.attempts, 4);
     assert_eq!(
         multi.total_iterations,
         three.iterations.iter().sum::<usize>()
@@ -668,10 +673,9 @@ fn multistart_keeps_the_best_local_optimum() {
         three.objectives
     );
     assert!(multi.objective <= single.objective + 1e-12);
-    // Measured: the default guess ends at J = 0.9315725 and the best
-    // detour at 0.7987633, 0.06% above IPOPT's 0.7982700 from the default
-    // guess (a neighbouring local optimum: with the zones' curvature kept in
-    // the infeasible phase the detour reached IPOPT's).
+    // Measured: the default guess ends at J = 0.9315725, the best detour
+    // at 0.7987633 (a neighbouring local optimum) and the via guess at
+    // 0.7982699, IPOPT's 0.7982700 from the default guess.
     assert!(
         multi.objective < single.objective - 0.05,
         "multistart {} vs single start {}",
@@ -679,7 +683,7 @@ fn multistart_keeps_the_best_local_optimum() {
         single.objective
     );
     assert!(
-        (multi.objective - 0.7987633).abs() < 1e-6,
+        (multi.objective - 0.7982699).abs() < 1e-6,
         "{}",
         multi.objective
     );
@@ -863,4 +867,98 @@ fn a_paper_car_like_case_once_locally_infeasible_converges_at_ipopts_optimum() {
         plan.objective
     );
     assert!((rederive(&b.problem, &plan) - plan.objective).abs() < 1e-9);
+}
+
+/// The via-beacon guesses: for every beacon of paper-car's sensor off the
+/// straight start-goal line, a path from the start to the goal centre that
+/// passes a tenth of the beacon's offset from it and stays out of the
+/// zones (pushed radially to 1.05 planned radii).
+#[test]
+fn via_guesses_pass_the_beacons_outside_the_zones() {
+    use tlqg::model::Observation;
+    let problem = paper_car::problem(0.1, 40).unwrap();
+    let beacons = Observation::<3>::beacons(problem.model().sensor());
+    assert!(!beacons.is_empty());
+    let (x0, g) = (*problem.start(), problem.goal().unwrap().center);
+    let mut made = 0;
+    for b in beacons {
+        let Some(path) = tlqg::solve::via_guess(&problem, b) else {
+            continue;
+        };
+        made += 1;
+        assert_eq!(path.len(), 41);
+        assert!((path[0] - x0).norm() < 1e-12 && (path[40] - g).norm() < 1e-12);
+        let near = path
+            .iter()
+            .map(|x| (x[0] - b[0]).hypot(x[1] - b[1]))
+            .fold(f64::INFINITY, f64::min);
+        let (d, p) = ((g[0] - x0[0], g[1] - x0[1]), (b[0] - x0[0], b[1] - x0[1]));
+        let off = (d.0 * p.1 - d.1 * p.0).abs() / d.0.hypot(d.1);
+        // One step of the path is at most its length over K.
+        let step = path
+            .windows(2)
+            .map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]))
+            .fold(0.0f64, f64::max);
+        assert!(near <= 0.1 * off + step, "{near} vs {off}, step {step}");
+        for z in problem.keep_out() {
+            assert!(path.iter().all(|x| {
+                (x[0] - z.center[0]).hypot(x[1] - z.center[1]) >= z.planned_radius() - 1e-12
+            }));
+        }
+    }
+    assert!(made >= 1);
+}
+
+/// Multistart past a landmark (corpus file pc-052: a unicycle, three
+/// range-bearing landmarks, two zones): from the default guess the solve
+/// converges to J = 4.5359944, 16% above IPOPT's 3.9106760 from the same
+/// guess (benches/corpus/ipopt.jsonl); the path through the neighbourhood
+/// of the landmark at (-2.401, 0.277) reaches IPOPT's optimum. The detour
+/// guesses, whose rollouts start above the default plan's objective, are
+/// screened out.
+#[test]
+fn multistart_finds_the_optimum_past_a_landmark() {
+    let text = include_str!("../benches/corpus/scenarios/pc-052.toml");
+    let tlqg::scenario::Scenario::Unicycle(b) = tlqg::scenario::parse(text, "pc-052.toml").unwrap()
+    else {
+        panic!("a unicycle scenario")
+    };
+    let single = solve(&b.problem, &b.solver).unwrap();
+    let multi = solve(
+        &b.problem,
+        &Settings {
+            multistart: true,
+            ..b.solver.clone()
+        },
+    )
+    .unwrap();
+    assert_eq!(single.status, Status::Converged, "{}", single.status);
+    assert_eq!(multi.status, Status::Converged, "{}", multi.status);
+    assert_eq!(single.attempts, 1);
+    assert!(
+        multi.attempts >= 2 && multi.attempts <= 6,
+        "{}",
+        multi.attempts
+    );
+    assert!(
+        (single.objective - 4.5359944).abs() < 1e-6,
+        "{}",
+        single.objective
+    );
+    assert!(
+        multi.objective <= 3.9106760 * (1.0 + 1e-6),
+        "{}",
+        multi.objective
+    );
+    assert!(multi.residuals.primal_inf <= 1e-8, "{:?}", multi.residuals);
+    assert!((rederive(&b.problem, &multi) - multi.objective).abs() < 1e-9);
+    // The plan passes the landmark, the default guess's does not.
+    let near = |plan: &Plan<3, 2>| {
+        plan.states
+            .iter()
+            .map(|x| (x[0] + 2.401).hypot(x[1] - 0.277))
+            .fold(f64::INFINITY, f64::min)
+    };
+    assert!(near(&multi) < 0.75, "{}", near(&multi));
+    assert!(near(&single) > 1.5, "{}", near(&single));
 }

@@ -41,6 +41,14 @@ pub trait Observation<const NX: usize> {
         None
     }
 
+    /// Points of the plane (in the sensor's own position components) near
+    /// which this sensor measures best: landmarks, beacons. The planner's
+    /// multistart tries a path through the neighbourhood of each (see
+    /// `tlqg_solve::Settings::multistart`). Default: none.
+    fn beacons(&self) -> Vec<[f64; 2]> {
+        Vec::new()
+    }
+
     /// Checks the sensor's parameters.
     fn validate(&self) -> Result<(), ModelError> {
         if self.nz() == 0 {
@@ -164,6 +172,14 @@ impl<const NX: usize> Observation<NX> for RangeBearing {
     fn is_angle(&self, i: usize) -> bool {
         i % 2 == 1
     }
+    /// The landmarks, where the noise grows with the distance.
+    fn beacons(&self) -> Vec<[f64; 2]> {
+        if self.var_per_dist2 > 0.0 {
+            self.landmarks.clone()
+        } else {
+            Vec::new()
+        }
+    }
     fn singularity(&self, x: &SVector<f64, NX>) -> Option<String> {
         let (px, py) = (x[self.position.0], x[self.position.1]);
         self.landmarks.iter().enumerate().find_map(|(j, l)| {
@@ -237,6 +253,14 @@ impl<const NX: usize> Observation<NX> for PositionSensor {
         let dx = x[self.position.0] - self.light[0];
         let dy = x[self.position.1] - self.light[1];
         (dx * dx + dy * dy) * self.var_per_dist2 + self.base_var
+    }
+    /// The light, where the noise grows with the distance.
+    fn beacons(&self) -> Vec<[f64; 2]> {
+        if self.var_per_dist2 > 0.0 {
+            vec![self.light]
+        } else {
+            Vec::new()
+        }
     }
     fn validate(&self) -> Result<(), ModelError> {
         finite(|| "position sensor light x".into(), self.light[0])?;
@@ -359,6 +383,9 @@ impl<S: Observation<NX>, const NX: usize> Observation<NX> for Composite<S> {
     fn singularity(&self, x: &SVector<f64, NX>) -> Option<String> {
         self.0.iter().find_map(|s| s.singularity(x))
     }
+    fn beacons(&self) -> Vec<[f64; 2]> {
+        self.0.iter().flat_map(|s| s.beacons()).collect()
+    }
     fn validate(&self) -> Result<(), ModelError> {
         if self.0.is_empty() {
             return Err(ModelError::EmptySensor {
@@ -399,6 +426,11 @@ impl<A: Observation<NX>, B: Observation<NX>, const NX: usize> Observation<NX> fo
     }
     fn singularity(&self, x: &SVector<f64, NX>) -> Option<String> {
         self.0.singularity(x).or_else(|| self.1.singularity(x))
+    }
+    fn beacons(&self) -> Vec<[f64; 2]> {
+        let mut b = self.0.beacons();
+        b.extend(self.1.beacons());
+        b
     }
     fn validate(&self) -> Result<(), ModelError> {
         self.0.validate()?;

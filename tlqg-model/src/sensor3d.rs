@@ -117,6 +117,14 @@ impl<const NX: usize> Observation<NX> for RangeBearingElevation {
             })
         })
     }
+    /// The landmarks' horizontal positions, where the noise grows with the distance.
+    fn beacons(&self) -> Vec<[f64; 2]> {
+        if self.var_per_dist2 > 0.0 {
+            self.landmarks.iter().map(|l| [l[0], l[1]]).collect()
+        } else {
+            Vec::new()
+        }
+    }
     fn validate(&self) -> Result<(), ModelError> {
         if self.landmarks.is_empty() {
             return Err(ModelError::EmptySensor {
@@ -194,6 +202,14 @@ impl<const NX: usize> Observation<NX> for PositionSensor3 {
         let dy = x[self.position.1] - self.light[1];
         let dz = x[self.position.2] - self.light[2];
         (dx * dx + dy * dy + dz * dz) * self.var_per_dist2 + self.base_var
+    }
+    /// The light's horizontal position, where the noise grows with the distance.
+    fn beacons(&self) -> Vec<[f64; 2]> {
+        if self.var_per_dist2 > 0.0 {
+            vec![[self.light[0], self.light[1]]]
+        } else {
+            Vec::new()
+        }
     }
     fn validate(&self) -> Result<(), ModelError> {
         for (c, name) in ["x", "y", "z"].iter().enumerate() {

@@ -405,3 +405,36 @@ fn bad_input_gives_errors_that_name_the_item() {
         "at step 1: range-bearing sensor: the position (1.2, 0.4) is on landmark 0 at (1.2, 0.4) (range 0e0: the bearing is undefined there)"
     );
 }
+
+/// The sensors' beacons: range-bearing landmarks and position lights where
+/// the noise grows with the distance, none where it does not; stacked
+/// sensors list their parts' beacons in order; 3D sensors their
+/// horizontal positions.
+#[test]
+fn sensors_declare_their_beacons() {
+    let rb = RangeBearing::new(vec![[1.0, 2.0], [3.0, -1.0]], 0.01, 0.1);
+    let flat = RangeBearing::new(vec![[1.0, 2.0]], 0.01, 0.0);
+    let pos = PositionSensor::new([0.5, -0.5], 0.01, 0.2);
+    assert_eq!(
+        Observation::<3>::beacons(&rb),
+        vec![[1.0, 2.0], [3.0, -1.0]]
+    );
+    assert!(Observation::<3>::beacons(&flat).is_empty());
+    assert_eq!(Observation::<3>::beacons(&pos), vec![[0.5, -0.5]]);
+    let both = (rb.clone(), pos.clone());
+    assert_eq!(
+        Observation::<3>::beacons(&both),
+        vec![[1.0, 2.0], [3.0, -1.0], [0.5, -0.5]]
+    );
+    let stack = Composite(vec![flat, rb]);
+    assert_eq!(
+        Observation::<3>::beacons(&stack),
+        vec![[1.0, 2.0], [3.0, -1.0]]
+    );
+    let rbe = RangeBearingElevation::new(vec![[1.0, 2.0, 3.0]], 0.01, 0.1);
+    let p3 = PositionSensor3::new([4.0, 5.0, 6.0], 0.01, 0.1);
+    assert_eq!(Observation::<12>::beacons(&rbe), vec![[1.0, 2.0]]);
+    assert_eq!(Observation::<12>::beacons(&p3), vec![[4.0, 5.0]]);
+    let linear = LinearSensor::<2>::new(&DMatrix::identity(2, 2), &[0.1, 0.1]).unwrap();
+    assert!(Observation::<2>::beacons(&linear).is_empty());
+}

@@ -92,7 +92,7 @@ pub use problem::{
 };
 pub use qp::{ClarabelBackend, Cone, ConicBackend, ConicQp, QpSolution, QpStatus};
 pub use settings::{HessianMode, Settings};
-pub use sqp::{InitialGuess, detour_guess, solve, solve_observed, solve_with};
+pub use sqp::{InitialGuess, detour_guess, solve, solve_observed, solve_with, via_guess};
 
 #[cfg(test)]
 mod tests;

@@ -221,8 +221,8 @@ pub struct Plan<const NX: usize, const NU: usize> {
     pub iterations: usize,
     /// How many starts [`solve`](crate::solve) tried for this result: 1
     /// when the default guess converged (without
-    /// [`Settings::multistart`](crate::Settings::multistart)), up to 6 with
-    /// its retries.
+    /// [`Settings::multistart`](crate::Settings::multistart)), more with
+    /// its retries (up to `2 + 2 n` for `n` detour and via guesses).
     pub attempts: usize,
     /// SQP iterations over all those attempts.
     pub total_iterations: usize,

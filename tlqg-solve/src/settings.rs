@@ -54,19 +54,24 @@ pub struct Settings {
     pub verbose: bool,
     /// Also solve from the detour guesses (the straight path to the goal
     /// bent around every keep-out zone in the way, on one side, then on
-    /// the other) when the default guess converges, and return the best
-    /// converged plan. The problem is nonconvex and the zones split the
-    /// paths into classes, so one start finds one local optimum: on
-    /// paper-car at noise scale 0.1 and K = 40 the default guess ends at
-    /// J = 0.9316 and a detour at 0.7988. Three solves when all converge
-    /// (up to six, as without this flag, when none does: see
-    /// [`solve`](crate::solve)); no effect
-    /// on a problem without a goal, without keep-out zones or whose model
-    /// has no planar position (there are no detour guesses then). Read by
+    /// the other) and the via guesses (a path past each of the sensor's
+    /// beacons off the straight line, see [`via_guess`](crate::via_guess))
+    /// when the default guess converges, and return the best converged
+    /// plan. The problem is nonconvex, so one start finds one local
+    /// optimum: on paper-car at noise scale 0.1 and K = 40 the default
+    /// guess ends at J = 0.9316 and a via guess at IPOPT's 0.7983. The
+    /// guesses are screened: only those whose rollout starts below the
+    /// best converged objective, and none whose path class (its side of
+    /// every zone, the beacons it passes) is a converged plan's (all of
+    /// them and an open-loop round, as without this flag, when none
+    /// converges: see [`solve`](crate::solve)); no effect on a problem without a goal or
+    /// whose model has no planar position. Read by
     /// [`solve`](crate::solve) and [`solve_observed`](crate::solve_observed)
     /// only ([`solve_with`](crate::solve_with), and so replanning, solves
-    /// from the one guess it is given). Default false (the detours are
-    /// then tried only when the default guess does not converge).
+    /// from the one guess it is given). Default false (the guesses are
+    /// then tried only when the default guess does not converge; on the
+    /// corpus multistart makes 213 instead of 208 of 230 plans as good as
+    /// IPOPT's at 1.6x the solve time, see docs/solver.md).
     pub multistart: bool,
 }
 

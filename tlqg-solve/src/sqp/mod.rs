@@ -26,7 +26,7 @@ mod strategy;
 mod termination;
 
 pub(crate) use state::Sqp;
-pub use strategy::{detour_guess, solve_observed};
+pub use strategy::{detour_guess, solve_observed, via_guess};
 #[cfg(test)]
 pub(crate) use {convexify::Sweep, rollout::measure, strategy::rank};
 
@@ -57,22 +57,24 @@ pub enum InitialGuess<'a, const NX: usize, const NU: usize> {
 }
 
 /// Solves `problem` from problem.md's default guess `u = 0`. If that does
-/// not converge (other than by the time limit) and the problem has keep-out
-/// zones and a goal, it tries again, within the same wall-time limit, from
-/// two detour guesses (straight to the goal, bent around
-/// every zone in the way on one side, then on the other: the default guess
-/// cannot choose a side of a zone that lies across the straight path). If
-/// none of these converges, for every problem (with zones or without), it
-/// tries the default and the detour guesses once more with open-loop trial
-/// steps in the line search instead of the Riccati feedback ones (at large
-/// noise, where the feedback trials crawl, these often converge; they are
-/// the worse choice in general): up to six attempts, all within
+/// not converge (other than by the time limit), it tries again, within the
+/// same wall-time limit, from the detour guesses (with keep-out zones and a
+/// goal: straight to the goal, bent around every zone in the way on one
+/// side, then on the other; the default guess cannot choose a side of a
+/// zone that lies across the straight path) and the via guesses (with a
+/// goal and sensor beacons: a path past each beacon off the straight line,
+/// see [`via_guess`]). If none of these converges, it tries the default
+/// and those guesses once more with open-loop trial steps in the line
+/// search instead of the Riccati feedback ones (at large noise, where the
+/// feedback trials crawl, these often converge; they are the worse choice
+/// in general): with `n` guesses up to `2 + 2 n` attempts, all within
 /// `settings.max_time`. It returns the best plan: converged, then
 /// feasible (both by the lowest objective), then the rest (by the
 /// smallest constraint violation), with [`Plan::attempts`] and
-/// [`Plan::total_iterations`] counting the starts. With [`Settings::multistart`] it tries
-/// the detour guesses even when the default guess converges, and returns
-/// the best of the converged plans. The subproblems go to [`IpmBackend`] (with Clarabel
+/// [`Plan::total_iterations`] counting the starts. With
+/// [`Settings::multistart`] it tries the guesses even when the default
+/// guess converges (screened: see there), and returns the best of the
+/// converged plans. The subproblems go to [`IpmBackend`] (with Clarabel
 /// as its fallback); [`solve_observed`] takes any backend.
 pub fn solve<M, S, C, G, const NX: usize, const NU: usize>(
     problem: &Problem<M, S, C, G, NX, NU>,

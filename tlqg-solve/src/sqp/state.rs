@@ -341,7 +341,7 @@ fn finite_guess(what: &str, t: usize, v: &[f64]) -> Result<(), SolveError> {
 /// The iterate of the controls `u`: the states `x_guess` (their first
 /// replaced by the start) or, without them, rolled out from the start;
 /// the covariances rolled out from the states and controls.
-fn initial_iterate<M, S, C, G, const NX: usize, const NU: usize>(
+pub(super) fn initial_iterate<M, S, C, G, const NX: usize, const NU: usize>(
     prob: &Problem<M, S, C, G, NX, NU>,
     u: Vec<SVector<f64, NU>>,
     x_guess: Option<Vec<SVector<f64, NX>>>,

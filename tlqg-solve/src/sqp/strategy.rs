@@ -9,6 +9,7 @@ use crate::plan::{Plan, Status};
 use crate::problem::{Problem, StageConstraints};
 use crate::qp::ConicBackend;
 use crate::settings::Settings;
+use crate::transcription::Layout;
 use nalgebra::{SMatrix, SVector};
 use std::time::Instant;
 use tlqg_model::{Cost, Dynamics, Observation};
@@ -35,25 +36,50 @@ where
     {
         return Ok(first);
     }
-    // Retries (or, with `multistart`, further starts): the detour guesses,
-    // then, if none converges, the default and the detour guesses again
-    // with open-loop trial steps (where the feedback trials crawl, at large
-    // noise, those often converge). Each round keeps the best plan; all
-    // share the wall-time limit.
-    let detours: Vec<Vec<SVector<f64, NU>>> = [1.0, -1.0]
+    // Retries (or, with `multistart`, further starts): the detour guesses
+    // and the via-beacon guesses, then, if none converges, the default and
+    // those guesses again with open-loop trial steps (where the feedback
+    // trials crawl, at large noise, those often converge). A guess whose
+    // path class (its side of every zone, the beacons it visits) is that
+    // of a plan already converged is skipped: it would most likely end in
+    // the same local optimum. Each round keeps the best plan; all share
+    // the wall-time limit.
+    let classes = PathClasses::new(problem);
+    let guesses: Vec<(Vec<i8>, Vec<SVector<f64, NU>>)> = [1.0, -1.0]
         .into_iter()
         .map_while(|side| detour_guess(problem, side))
-        .filter_map(|path| track(problem, &path))
+        .chain(
+            classes
+                .beacons
+                .iter()
+                .filter_map(|&(b, _)| via_guess(problem, b)),
+        )
+        .filter_map(|path| Some((classes.of(&path), track(problem, &path)?)))
         .collect();
+    let mut found: Vec<Vec<i8>> = Vec::new();
+    if first.status.is_converged() {
+        found.push(classes.of(&first.states));
+    }
     let (mut attempts, mut total_iterations) = (1, first.iterations);
     let mut best = first;
     for feedback in [true, false] {
-        let mut guesses: Vec<InitialGuess<'_, NX, NU>> = Vec::new();
+        let mut round: Vec<InitialGuess<'_, NX, NU>> = Vec::new();
         if !feedback {
-            guesses.push(InitialGuess::Default);
+            round.push(InitialGuess::Default);
         }
-        guesses.extend(detours.iter().map(|c| InitialGuess::Controls(c)));
-        for guess in guesses {
+        round.extend(
+            guesses
+                .iter()
+                .filter(|(class, _)| !found.contains(class))
+                .filter(|(_, c)| {
+                    // Screening: once a plan has converged, only guesses
+                    // that start below its objective.
+                    !best.status.is_converged()
+                        || guess_objective(problem, c).is_some_and(|j| j < best.objective)
+                })
+                .map(|(_, c)| InitialGuess::Controls(c)),
+        );
+        for guess in round {
             let Some(left) = settings.max_time.checked_sub(t0.elapsed()) else {
                 break;
             };
@@ -66,6 +92,9 @@ where
             };
             attempts += 1;
             total_iterations += plan.iterations;
+            if plan.status.is_converged() {
+                found.push(classes.of(&plan.states));
+            }
             if rank(&plan, settings) > rank(&best, settings) {
                 best = plan;
             }
@@ -78,6 +107,107 @@ where
     best.attempts = attempts;
     best.total_iterations = total_iterations;
     Ok(best)
+}
+
+/// Planar position indices `(ix, iy)`, start and goal positions.
+type Frame = ((usize, usize), [f64; 2], [f64; 2]);
+
+/// The homotopy classes of state paths among the keep-out zones and the
+/// sensor's beacons: for every zone, the side of the straight start-goal
+/// line on which the path passes it (at its closest approach), and for
+/// every beacon off that line, whether the path comes within half the
+/// beacon's distance from the line.
+struct PathClasses {
+    /// Planar position indices, start and goal positions (`None` without
+    /// a goal or a planar position: every path is then in one class).
+    frame: Option<Frame>,
+    zones: Vec<[f64; 2]>,
+    /// The beacons and their distance from the straight segment.
+    beacons: Vec<([f64; 2], f64)>,
+}
+
+impl PathClasses {
+    fn new<M, S, C, G, const NX: usize, const NU: usize>(
+        problem: &Problem<M, S, C, G, NX, NU>,
+    ) -> Self
+    where
+        S: Observation<NX>,
+    {
+        let frame = problem
+            .goal()
+            .zip(problem.position_indices())
+            .map(|(g, (ix, iy))| {
+                let x0 = problem.start();
+                ((ix, iy), [x0[ix], x0[iy]], [g.center[ix], g.center[iy]])
+            });
+        let beacons = match frame {
+            Some((_, p0, pg)) => problem
+                .model()
+                .sensor()
+                .beacons()
+                .into_iter()
+                .filter(|b| b[0].is_finite() && b[1].is_finite())
+                .map(|b| (b, segment_distance(p0, pg, b)))
+                .collect(),
+            None => Vec::new(),
+        };
+        Self {
+            frame,
+            zones: problem.keep_out().iter().map(|z| z.center).collect(),
+            beacons,
+        }
+    }
+
+    /// The class of `path`.
+    fn of<const NX: usize>(&self, path: &[SVector<f64, NX>]) -> Vec<i8> {
+        let Some(((ix, iy), p0, pg)) = self.frame else {
+            return Vec::new();
+        };
+        let (dx, dy) = (pg[0] - p0[0], pg[1] - p0[1]);
+        let pos = || path.iter().map(|x| [x[ix], x[iy]]);
+        let dist = |p: [f64; 2], c: [f64; 2]| (p[0] - c[0]).hypot(p[1] - c[1]);
+        let mut class = Vec::with_capacity(self.zones.len() + self.beacons.len());
+        for &c in &self.zones {
+            let closest = pos().min_by(|a, b| dist(*a, c).total_cmp(&dist(*b, c)));
+            class.push(closest.map_or(0, |p| {
+                let cross = dx * (p[1] - c[1]) - dy * (p[0] - c[0]);
+                if cross >= 0.0 { 1 } else { -1 }
+            }));
+        }
+        for &(b, off) in &self.beacons {
+            class.push(i8::from(pos().any(|p| dist(p, b) < 0.5 * off)));
+        }
+        class
+    }
+}
+
+/// Distance of `b` from the segment `p0`-`pg`.
+fn segment_distance(p0: [f64; 2], pg: [f64; 2], b: [f64; 2]) -> f64 {
+    let (dx, dy) = (pg[0] - p0[0], pg[1] - p0[1]);
+    let len2 = dx * dx + dy * dy;
+    let s = if len2 > 0.0 {
+        (((b[0] - p0[0]) * dx + (b[1] - p0[1]) * dy) / len2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    (p0[0] + s * dx - b[0]).hypot(p0[1] + s * dy - b[1])
+}
+
+/// The objective of the controls `u` rolled out (states and covariances),
+/// `None` where the rollout fails.
+fn guess_objective<M, S, C, G, const NX: usize, const NU: usize>(
+    problem: &Problem<M, S, C, G, NX, NU>,
+    u: &[SVector<f64, NU>],
+) -> Option<f64>
+where
+    M: Dynamics<NX, NU>,
+    S: Observation<NX>,
+    C: Cost<NX, NU>,
+    G: StageConstraints<NX, NU>,
+{
+    let it = super::state::initial_iterate(problem, u.to_vec(), None).ok()?;
+    let j = super::rollout::measure(problem, &Layout::new(problem), &it).objective;
+    j.is_finite().then_some(j)
 }
 
 /// Orders plans: converged before feasible before the rest; converged and
@@ -176,6 +306,72 @@ pub fn detour_guess<M, S, C, G, const NX: usize, const NU: usize>(
                         x[ix] += shift * nx;
                         x[iy] += shift * ny;
                     }
+                }
+            }
+            x
+        })
+        .collect();
+    Some(path)
+}
+
+/// A state path from the start to the goal centre through the
+/// neighbourhood of `beacon` (a point where the sensor measures best, see
+/// [`Observation::beacons`]): piecewise linear in the planar position (the
+/// two legs' durations in proportion to their lengths), linear in every
+/// other component, the positions inside a (planned) keep-out zone pushed
+/// out radially. The via point is a tenth of the way from the beacon to the
+/// straight start-goal segment (not on a landmark itself, where a range
+/// sensor is singular). `None` without a goal or a planar position, or
+/// where the beacon is within a twentieth of the segment's length of the
+/// segment (the straight path already passes it).
+pub fn via_guess<M, S, C, G, const NX: usize, const NU: usize>(
+    problem: &Problem<M, S, C, G, NX, NU>,
+    beacon: [f64; 2],
+) -> Option<Vec<SVector<f64, NX>>> {
+    let g = problem.goal()?;
+    let (ix, iy) = problem.position_indices()?;
+    let k = problem.horizon();
+    let x0 = *problem.start();
+    let (p0, pg) = ([x0[ix], x0[iy]], [g.center[ix], g.center[iy]]);
+    let (dx, dy) = (pg[0] - p0[0], pg[1] - p0[1]);
+    let len2 = dx * dx + dy * dy;
+    let s = if len2 > 0.0 {
+        (((beacon[0] - p0[0]) * dx + (beacon[1] - p0[1]) * dy) / len2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    let c = [p0[0] + s * dx, p0[1] + s * dy];
+    let off = (c[0] - beacon[0]).hypot(c[1] - beacon[1]);
+    if !(beacon[0].is_finite() && beacon[1].is_finite()) || off <= 0.05 * len2.sqrt() {
+        return None;
+    }
+    let via = [
+        beacon[0] + 0.1 * (c[0] - beacon[0]),
+        beacon[1] + 0.1 * (c[1] - beacon[1]),
+    ];
+    let (l1, l2) = (
+        (via[0] - p0[0]).hypot(via[1] - p0[1]),
+        (pg[0] - via[0]).hypot(pg[1] - via[1]),
+    );
+    let split = l1 / (l1 + l2);
+    let path = (0..=k)
+        .map(|t| {
+            let s = t as f64 / k as f64;
+            let mut x = x0 + (g.center - x0) * s;
+            let (a, b, f) = if s <= split {
+                (p0, via, s / split)
+            } else {
+                (via, pg, (s - split) / (1.0 - split))
+            };
+            x[ix] = a[0] + (b[0] - a[0]) * f;
+            x[iy] = a[1] + (b[1] - a[1]) * f;
+            for z in problem.keep_out() {
+                let r = z.planned_radius() * 1.05;
+                let (px, py) = (x[ix] - z.center[0], x[iy] - z.center[1]);
+                let d = px.hypot(py);
+                if d < r && d > 0.0 {
+                    x[ix] = z.center[0] + px * r / d;
+                    x[iy] = z.center[1] + py * r / d;
                 }
             }
             x
