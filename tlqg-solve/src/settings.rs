@@ -71,7 +71,8 @@ pub struct Settings {
     /// from the one guess it is given). Default false (the guesses are
     /// then tried only when the default guess does not converge; on the
     /// corpus multistart makes 213 instead of 208 of 230 plans as good as
-    /// IPOPT's at 1.6x the solve time, see docs/solver.md).
+    /// IPOPT's at a median 1.6x the solve time, 1.14x in total; see
+    /// docs/solver.md).
     pub multistart: bool,
 }
 
