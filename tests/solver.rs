@@ -565,21 +565,19 @@ fn converges_across_noise_scales() {
     }
 }
 
-/// At four times the paper's noise (K = 30) the feedback trial steps crawl
-/// and neither the default nor the detour and via guesses converge with them;
-/// `solve`'s last round, open-loop trial steps, converges to a certified
+/// At four times the paper's noise (K = 30) the default guess does not
+/// converge; a retry from the detour and via guesses does, to a certified
 /// optimum.
 #[test]
-fn large_noise_converges_through_the_open_loop_retry() {
+fn large_noise_converges_from_a_retry_guess() {
     let problem = paper_car::problem(4.0, 30).unwrap();
     let set = Settings::default();
     let plan = solve(&problem, &set).unwrap();
     assert_eq!(plan.status, Status::Converged, "{}", plan.status);
-    // All ten starts were made (the default, two detours and the two via
-    // guesses of paper-car's landmarks, then the open-loop round of all
-    // five): the converged plan is from the open-loop round (the feedback
-    // rounds stop at their first converged plan).
-    assert_eq!(plan.attempts, 10);
+    // The default guess, then the two detours and the two via guesses of
+    // paper-car's landmarks with feedback trial steps; the round keeps its
+    // best converged plan, so no open-loop round.
+    assert_eq!(plan.attempts, 5);
     let r = &plan.residuals;
     assert!(r.primal_inf <= 1e-8, "{r:?}");
     assert!(
@@ -587,12 +585,42 @@ fn large_noise_converges_through_the_open_loop_retry() {
         "{r:?}"
     );
     assert!((rederive(&problem, &plan) - plan.objective).abs() < 1e-9);
-    // Measured: J = 17.3162640 in 28 iterations (the same before and after
-    // the penalty reset of `an_excessive_penalty_is_reset_and_the_slalom_converges`;
-    // eps = 3 at K = 40, this test's case until then, converged in 186 of
-    // the 200 iterations allowed and no longer converges with the reset).
+    // Measured: J = 14.6708714 in 128 iterations (before the relinearised
+    // tracker the guesses did not converge and the open-loop round ended at
+    // J = 17.3162640).
     assert!(
-        (plan.objective - 17.3162640).abs() < 1e-6,
+        (plan.objective - 14.6708714).abs() < 1e-6,
+        "{}",
+        plan.objective
+    );
+}
+
+/// The open-loop round (corpus file g094: a point mass, two range-bearing
+/// landmarks and a position sensor, one zone): the default guess and the
+/// four detour and via guesses all end at the iteration limit with feedback
+/// trial steps (the point mass's trials crawl); the default guess with
+/// open-loop trial steps converges to a certified optimum (IPOPT from the
+/// same guess fails in its restoration phase, J = 0.1400205 where it stops).
+#[test]
+fn open_loop_round_converges_where_the_feedback_starts_crawl() {
+    let text = include_str!("../benches/corpus/scenarios/g094-point-both-z1.toml");
+    let tlqg::scenario::Scenario::Point(b) = tlqg::scenario::parse(text, "g094.toml").unwrap()
+    else {
+        panic!("a point scenario")
+    };
+    let plan = solve(&b.problem, &b.solver).unwrap();
+    assert_eq!(plan.status, Status::Converged, "{}", plan.status);
+    assert_eq!(plan.attempts, 6);
+    let r = &plan.residuals;
+    assert!(r.primal_inf <= 1e-8, "{r:?}");
+    assert!(
+        r.dual_inf <= b.solver.tol_dual && r.compl <= b.solver.tol_compl,
+        "{r:?}"
+    );
+    assert!((rederive(&b.problem, &plan) - plan.objective).abs() < 1e-9);
+    // Measured: J = 0.1386118 in 52 iterations.
+    assert!(
+        (plan.objective - 0.1386118).abs() < 1e-6,
         "{}",
         plan.objective
     );
@@ -619,8 +647,8 @@ impl tlqg::solve::Observer for Attempts {
 }
 
 /// With `multistart`, `solve` also starts from the two detour guesses and
-/// the screened via-beacon guesses and keeps the best converged plan: four
-/// attempts instead of one, never
+/// the via-beacon guesses, screened, and keeps the best converged plan: two
+/// attempts instead of one here, never
 /// worse than the default guess's plan, and at low noise (eps = 0.1,
 /// K = 40) a better local optimum than the default guess's.
 #[test]
@@ -644,15 +672,16 @@ fn multistart_keeps_the_best_local_optimum() {
     let (single, one) = run(false);
     let (multi, three) = run(true);
     assert_eq!(one.ends.len(), 1, "{:?}", one.ends);
-    // The default guess, the two detours and the via guesses whose
-    // rollouts start below the default plan's objective (one here).
-    assert_eq!(three.ends.len(), 4, "{:?}", three.ends);
+    // The default guess and the one guess that passes the screen (the
+    // others start above 1.5 times the default plan's objective or in its
+    // path class).
+    assert_eq!(three.ends.len(), 2, "{:?}", three.ends);
     // The plans count their starts and the iterations over all of them.
     assert_eq!(
         (single.attempts, single.total_iterations),
         (1, single.iterations)
     );
-    assert_eq!(multi.attempts, 4);
+    assert_eq!(multi.attempts, 2);
     assert_eq!(
         multi.total_iterations,
         three.iterations.iter().sum::<usize>()
@@ -673,9 +702,8 @@ fn multistart_keeps_the_best_local_optimum() {
         three.objectives
     );
     assert!(multi.objective <= single.objective + 1e-12);
-    // Measured: the default guess ends at J = 0.9315725, the best detour
-    // at 0.7987633 (a neighbouring local optimum) and the via guess at
-    // 0.7982699, IPOPT's 0.7982700 from the default guess.
+    // Measured: the default guess ends at J = 0.9315725, the screened
+    // guess at 0.7982699, IPOPT's 0.7982700 from the default guess.
     assert!(
         multi.objective < single.objective - 0.05,
         "multistart {} vs single start {}",

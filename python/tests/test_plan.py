@@ -107,9 +107,9 @@ def test_settings_reach_the_solver_and_a_failed_solve_returns_its_plan():
     assert p.iterations <= 3 and p.attempts > 1
     assert p.states.shape == (41, 3) and np.all(np.isfinite(p.states))
     m = tlqg.plan(multistart=True)
-    # The default guess and the one screened guess whose rollout starts
-    # below its objective (a detour); the rest are skipped.
-    assert m.converged and m.attempts == 2
+    # The default guess and the two guesses that pass the screen (rollout
+    # objective below 1.5 times the default plan's, another path class).
+    assert m.converged and m.attempts == 3
     assert m.objective <= tlqg.plan().objective + 1e-9
 
 

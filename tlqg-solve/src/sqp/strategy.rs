@@ -73,9 +73,9 @@ where
                 .filter(|(class, _)| !found.contains(class))
                 .filter(|(_, c)| {
                     // Screening: once a plan has converged, only guesses
-                    // that start below its objective.
+                    // that start below SCREEN times its objective.
                     !best.status.is_converged()
-                        || guess_objective(problem, c).is_some_and(|j| j < best.objective)
+                        || guess_objective(problem, c).is_some_and(|j| j < SCREEN * best.objective)
                 })
                 .map(|(_, c)| InitialGuess::Controls(c)),
         );
@@ -232,8 +232,12 @@ pub(crate) fn rank<const NX: usize, const NU: usize>(
     (class, -key)
 }
 
-/// Controls that make the model follow `path` (time-varying LQR around the
-/// path with `u = 0`, saturated at the control ball and bounds), or `None`
+/// Controls that make the model follow `path`: time-varying LQR around the
+/// path, relinearised [`TRACK_PASSES`] times about the previous pass's
+/// controls (linearised about `u = 0`, a nonholonomic model cannot steer
+/// sideways, and the first pass runs straight), saturated at the control
+/// ball and bounds; the planar position weighs a thousand times the other
+/// states, whose guesses (heading, speeds) are only interpolated. `None`
 /// where the model is not finite.
 pub(super) fn track<M, S, C, G, const NX: usize, const NU: usize>(
     problem: &Problem<M, S, C, G, NX, NU>,
@@ -243,27 +247,34 @@ where
     M: Dynamics<NX, NU>,
 {
     let f = problem.model().dynamics();
-    let zeros = vec![SVector::<f64, NU>::zeros(); path.len() - 1];
-    let policy = crate::Policy::lqr(
-        f,
-        path,
-        &zeros,
-        &SMatrix::identity(),
-        &(SMatrix::identity() * 1e-2),
-    )
-    .ok()?;
-    let mut x = *problem.start();
-    let mut us = Vec::with_capacity(zeros.len());
-    for t in 0..zeros.len() {
-        let u = problem.saturate(policy.control(t, &x));
-        x = f.step(&x, &u);
-        if !x.iter().chain(u.iter()).all(|v| v.is_finite()) {
-            return None;
+    let mut wx = SMatrix::<f64, NX, NX>::identity();
+    if let Some((ix, iy)) = problem.position_indices() {
+        wx *= 1e-3;
+        wx[(ix, ix)] = 1.0;
+        wx[(iy, iy)] = 1.0;
+    }
+    let mut us = vec![SVector::<f64, NU>::zeros(); path.len() - 1];
+    for _ in 0..TRACK_PASSES {
+        let policy = crate::Policy::lqr(f, path, &us, &wx, &(SMatrix::identity() * 1e-2)).ok()?;
+        let mut x = *problem.start();
+        for (t, u) in us.iter_mut().enumerate() {
+            *u = problem.saturate(policy.control(t, &x));
+            x = f.step(&x, u);
+            if !x.iter().chain(u.iter()).all(|v| v.is_finite()) {
+                return None;
+            }
         }
-        us.push(u);
     }
     Some(us)
 }
+
+/// Multistart's screen: a guess is solved only if its rollout's objective
+/// is below this multiple of the best converged one (tracked guesses spend
+/// more effort than the optima they lead to).
+const SCREEN: f64 = 1.5;
+
+/// Linearisations of [`track`].
+const TRACK_PASSES: usize = 4;
 
 /// A state path from the start to the goal centre: linear in every
 /// component, with the positions that fall inside a (planned) keep-out zone
