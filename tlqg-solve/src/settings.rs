@@ -60,8 +60,8 @@ pub struct Settings {
     /// plan. The problem is nonconvex, so one start finds one local
     /// optimum: on paper-car at noise scale 0.1 and K = 40 the default
     /// guess ends at J = 0.9316 and a via guess at IPOPT's 0.7983. The
-    /// guesses are screened: only those whose rollout starts below the
-    /// best converged objective, and none whose path class (its side of
+    /// guesses are screened: only those whose rollout starts below 1.5
+    /// times the best converged objective, and none whose path class (its side of
     /// every zone, the beacons it passes) is a converged plan's (all of
     /// them and an open-loop round, as without this flag, when none
     /// converges: see [`solve`](crate::solve)); no effect on a problem without a goal or
@@ -70,9 +70,9 @@ pub struct Settings {
     /// only ([`solve_with`](crate::solve_with), and so replanning, solves
     /// from the one guess it is given). Default false (the guesses are
     /// then tried only when the default guess does not converge; on the
-    /// corpus multistart makes 213 instead of 208 of 230 plans as good as
-    /// IPOPT's at a median 1.6x the solve time, 1.14x in total; see
-    /// docs/solver.md).
+    /// corpus multistart makes 221 instead of 211 of 232 plans as good as
+    /// IPOPT's, 3 instead of 12 worse by more than 1%, at a median 1.9x the
+    /// solve time, 1.23x in total; see docs/solver.md).
     pub multistart: bool,
 }
 
