@@ -941,9 +941,8 @@ fn via_guesses_pass_the_beacons_outside_the_zones() {
 /// range-bearing landmarks, two zones): from the default guess the solve
 /// converges to J = 4.5359944, 16% above IPOPT's 3.9106760 from the same
 /// guess (benches/corpus/ipopt.jsonl); the path through the neighbourhood
-/// of the landmark at (-2.401, 0.277) reaches IPOPT's optimum. The detour
-/// guesses, whose rollouts start above the default plan's objective, are
-/// screened out.
+/// of the landmarks in the west reaches IPOPT's optimum (measured: five
+/// starts, every guess passing the screen).
 #[test]
 fn multistart_finds_the_optimum_past_a_landmark() {
     let text = include_str!("../benches/corpus/scenarios/pc-052.toml");

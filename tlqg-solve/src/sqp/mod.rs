@@ -2,8 +2,8 @@
 //!
 //! A solve is an [`attempt`] from one initial guess (the iteration loop in
 //! `iterate.rs`) or, through [`solve`] and [`solve_observed`], several of
-//! them (`strategy.rs`: the default guess, the detour guesses, the
-//! open-loop round, multistart, the ranking of their plans). Each
+//! them (`strategy.rs`: the default guess, the detour and via guesses, the
+//! open-loop round, the screened multistart, the ranking of their plans). Each
 //! iteration evaluates the stage derivatives (`derivatives.rs`), convexifies
 //! the exact Lagrangian Hessian by a Riccati sweep (`convexify.rs`, with the
 //! activity-preserving terms of `augment.rs`), assembles and solves the
