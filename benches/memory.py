@@ -79,8 +79,7 @@ def plan(tlqg, text):
                 open(os.path.join(tmp, "stderr"), "w+") as se:
             proc = subprocess.Popen([tlqg, "plan", path, "--out", os.path.join(tmp, "out"),
                                      "--verbose"], stdout=so, stderr=se)
-            _, status, usage = os.wait4(proc.pid, 0)
-            proc.returncode = os.waitstatus_to_exitcode(status)
+            _, _, usage = os.wait4(proc.pid, 0)
             so.seek(0)
             se.seek(0)
             out, err = so.read(), se.read()

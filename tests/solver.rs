@@ -36,6 +36,35 @@ where
     total_cost(problem.cost(), &traj)
 }
 
+/// A certified optimum at the measured objective: converged, every
+/// constraint to 1e-8, the dual and complementarity residuals within the
+/// settings' tolerances, the objective re-derived by a rollout to 1e-9 and
+/// within 1e-6 of `measured`.
+fn assert_certified<M, S, C, G, const NX: usize, const NU: usize>(
+    problem: &Problem<M, S, C, G, NX, NU>,
+    plan: &Plan<NX, NU>,
+    set: &Settings,
+    measured: f64,
+) where
+    M: Dynamics<NX, NU>,
+    S: tlqg::model::Observation<NX>,
+    C: tlqg::model::Cost<NX, NU>,
+{
+    assert_eq!(plan.status, Status::Converged, "{}", plan.status);
+    let r = &plan.residuals;
+    assert!(r.primal_inf <= 1e-8, "{r:?}");
+    assert!(
+        r.dual_inf <= set.tol_dual && r.compl <= set.tol_compl,
+        "{r:?}"
+    );
+    assert!((rederive(problem, plan) - plan.objective).abs() < 1e-9);
+    assert!(
+        (plan.objective - measured).abs() < 1e-6,
+        "{}",
+        plan.objective
+    );
+}
+
 #[test]
 fn paper_car_converges_to_the_reference_optimum() {
     let problem = paper_car::problem(1.0, 40).unwrap();
@@ -573,26 +602,14 @@ fn large_noise_converges_from_a_retry_guess() {
     let problem = paper_car::problem(4.0, 30).unwrap();
     let set = Settings::default();
     let plan = solve(&problem, &set).unwrap();
-    assert_eq!(plan.status, Status::Converged, "{}", plan.status);
+    // Measured: J = 14.6708714 in 128 iterations (before the relinearised
+    // tracker the guesses did not converge and the open-loop round ended at
+    // J = 17.3162640).
+    assert_certified(&problem, &plan, &set, 14.6708714);
     // The default guess, then the two detours and the two via guesses of
     // paper-car's landmarks with feedback trial steps; the round keeps its
     // best converged plan, so no open-loop round.
     assert_eq!(plan.attempts, 5);
-    let r = &plan.residuals;
-    assert!(r.primal_inf <= 1e-8, "{r:?}");
-    assert!(
-        r.dual_inf <= set.tol_dual && r.compl <= set.tol_compl,
-        "{r:?}"
-    );
-    assert!((rederive(&problem, &plan) - plan.objective).abs() < 1e-9);
-    // Measured: J = 14.6708714 in 128 iterations (before the relinearised
-    // tracker the guesses did not converge and the open-loop round ended at
-    // J = 17.3162640).
-    assert!(
-        (plan.objective - 14.6708714).abs() < 1e-6,
-        "{}",
-        plan.objective
-    );
 }
 
 /// The open-loop round (corpus file g094: a point mass, two range-bearing
@@ -609,21 +626,9 @@ fn open_loop_round_converges_where_the_feedback_starts_crawl() {
         panic!("a point scenario")
     };
     let plan = solve(&b.problem, &b.solver).unwrap();
-    assert_eq!(plan.status, Status::Converged, "{}", plan.status);
-    assert_eq!(plan.attempts, 6);
-    let r = &plan.residuals;
-    assert!(r.primal_inf <= 1e-8, "{r:?}");
-    assert!(
-        r.dual_inf <= b.solver.tol_dual && r.compl <= b.solver.tol_compl,
-        "{r:?}"
-    );
-    assert!((rederive(&b.problem, &plan) - plan.objective).abs() < 1e-9);
     // Measured: J = 0.1386118 in 52 iterations.
-    assert!(
-        (plan.objective - 0.1386118).abs() < 1e-6,
-        "{}",
-        plan.objective
-    );
+    assert_certified(&b.problem, &plan, &b.solver, 0.1386118);
+    assert_eq!(plan.attempts, 6);
 }
 
 /// Counts `solve_observed`'s attempts and keeps each one's end.
@@ -832,23 +837,11 @@ radius = 0.4
         panic!("a bicycle scenario")
     };
     let plan = solve(&b.problem, &b.solver).unwrap();
-    assert_eq!(plan.status, Status::Converged, "{}", plan.status);
+    // Measured: J = 1.8239034 in 73 iterations.
+    assert_certified(&b.problem, &plan, &b.solver, 1.8239034);
     // From the default guess, the first start.
     assert_eq!(plan.attempts, 1);
     assert!(plan.iterations <= 100, "{} iterations", plan.iterations);
-    let r = &plan.residuals;
-    assert!(r.primal_inf <= 1e-8, "{r:?}");
-    assert!(
-        r.dual_inf <= b.solver.tol_dual && r.compl <= b.solver.tol_compl,
-        "{r:?}"
-    );
-    assert!((rederive(&b.problem, &plan) - plan.objective).abs() < 1e-9);
-    // Measured: J = 1.8239034 in 73 iterations.
-    assert!(
-        (plan.objective - 1.8239034).abs() < 1e-6,
-        "{}",
-        plan.objective
-    );
 }
 
 /// A start in the shadow of two zones (corpus file g064: a unicycle with a

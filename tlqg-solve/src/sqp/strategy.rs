@@ -2,6 +2,7 @@
 //! around the keep-out zones, the open-loop round and multistart, and the
 //! ranking of their plans.
 
+use super::termination::{closest_on_segment, segment_distance};
 use super::{InitialGuess, attempt, solve_with};
 use crate::error::SolveError;
 use crate::observer::Observer;
@@ -147,7 +148,7 @@ impl PathClasses {
                 .beacons()
                 .into_iter()
                 .filter(|b| b[0].is_finite() && b[1].is_finite())
-                .map(|b| (b, segment_distance(p0, pg, b)))
+                .map(|b| (b, segment_distance(b, p0, pg)))
                 .collect(),
             None => Vec::new(),
         };
@@ -179,24 +180,6 @@ impl PathClasses {
         }
         class
     }
-}
-
-/// The point of the segment `p0`-`pg` closest to `b`.
-fn closest_on_segment(p0: [f64; 2], pg: [f64; 2], b: [f64; 2]) -> [f64; 2] {
-    let (dx, dy) = (pg[0] - p0[0], pg[1] - p0[1]);
-    let len2 = dx * dx + dy * dy;
-    let s = if len2 > 0.0 {
-        (((b[0] - p0[0]) * dx + (b[1] - p0[1]) * dy) / len2).clamp(0.0, 1.0)
-    } else {
-        0.0
-    };
-    [p0[0] + s * dx, p0[1] + s * dy]
-}
-
-/// Distance of `b` from the segment `p0`-`pg`.
-fn segment_distance(p0: [f64; 2], pg: [f64; 2], b: [f64; 2]) -> f64 {
-    let c = closest_on_segment(p0, pg, b);
-    (c[0] - b[0]).hypot(c[1] - b[1])
 }
 
 /// The objective of the controls `u` rolled out (states and covariances),
@@ -350,7 +333,7 @@ pub fn via_guess<M, S, C, G, const NX: usize, const NU: usize>(
     let k = problem.horizon();
     let x0 = *problem.start();
     let (p0, pg) = ([x0[ix], x0[iy]], [g.center[ix], g.center[iy]]);
-    let c = closest_on_segment(p0, pg, beacon);
+    let c = closest_on_segment(beacon, p0, pg);
     let off = (c[0] - beacon[0]).hypot(c[1] - beacon[1]);
     let len = (pg[0] - p0[0]).hypot(pg[1] - p0[1]);
     if !(beacon[0].is_finite() && beacon[1].is_finite()) || off <= 0.05 * len {

@@ -222,8 +222,8 @@ where
     }
 }
 
-/// Distance from `o` to the segment `a -> b` in the plane.
-pub(super) fn segment_distance(o: [f64; 2], a: [f64; 2], b: [f64; 2]) -> f64 {
+/// The point of the segment `a -> b` in the plane closest to `o`.
+pub(super) fn closest_on_segment(o: [f64; 2], a: [f64; 2], b: [f64; 2]) -> [f64; 2] {
     let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
     let len2 = dx * dx + dy * dy;
     let s = if len2 > 0.0 {
@@ -231,7 +231,13 @@ pub(super) fn segment_distance(o: [f64; 2], a: [f64; 2], b: [f64; 2]) -> f64 {
     } else {
         0.0
     };
-    (a[0] + s * dx - o[0]).hypot(a[1] + s * dy - o[1])
+    [a[0] + s * dx, a[1] + s * dy]
+}
+
+/// Distance from `o` to the segment `a -> b` in the plane.
+pub(super) fn segment_distance(o: [f64; 2], a: [f64; 2], b: [f64; 2]) -> f64 {
+    let c = closest_on_segment(o, a, b);
+    (c[0] - o[0]).hypot(c[1] - o[1])
 }
 
 /// Margins of every constraint, recomputed from scratch.
