@@ -6,7 +6,9 @@
 //! attempt that gave the plan; `attempts` and `total_iterations` count all
 //! of them), the objective, the best solve time over `--repeat N` solves
 //! (default 3; `Plan::timings.total`, all attempts, a fresh backend per
-//! solve), the time per iteration (that time over `total_iterations`), the
+//! solve), the time per iteration (that time over `total_iterations`), where
+//! the attempt that gave the plan spent its time (`evaluation_s`,
+//! `subproblem_s`, `line_search_s`: `Plan::timings`), the
 //! plan's largest distance from the start-goal line (`max_offset`: the
 //! detour towards the beacon) and its controls. Used by
 //! `benches/peers/nxsweep.py`, which solves the same problem with CasADi +
@@ -195,6 +197,9 @@ fn run<const D: usize, const NX: usize>(repeat: usize) -> serde_json::Value {
         "objective": p.objective,
         "solve_time_s": p.timings.total,
         "time_per_iteration_s": p.timings.total / p.total_iterations.max(1) as f64,
+        "evaluation_s": p.timings.evaluation,
+        "subproblem_s": p.timings.subproblem,
+        "line_search_s": p.timings.line_search,
         "repeat": repeat,
         "max_offset": max_offset,
         "controls": p

@@ -12,6 +12,7 @@
 use crate::belief::{BeliefModel, CovarianceGradient};
 use crate::cost::Cost;
 use crate::dynamics::Dynamics;
+use crate::error::ModelError;
 use crate::sensor::Observation;
 use crate::sym::{sym_len, unpack};
 use nalgebra::{DMatrix, SVector};
@@ -384,4 +385,112 @@ pub fn stage_cost<C: Cost<NX, NU>, const NX: usize, const NU: usize>(
     opts: &FdOptions,
 ) -> CheckSummary {
     vector_function("stage cost", &StageCostFn::<C, NX, NU> { cost, t }, w, opts)
+}
+
+/// A cost's stage `t` (with the terminal cost when `terminal`) over
+/// `[x; P (packed); u]`, for [`covariance_affine`].
+struct CostWithTerminal<'a, C, const NX: usize, const NU: usize> {
+    cost: &'a C,
+    t: usize,
+    terminal: bool,
+}
+
+impl<C: Cost<NX, NU>, const NX: usize, const NU: usize> VectorFunction
+    for CostWithTerminal<'_, C, NX, NU>
+{
+    fn n_in(&self) -> usize {
+        NX + sym_len(NX) + NU
+    }
+    fn n_out(&self) -> usize {
+        1
+    }
+    fn eval<D: Scalar>(&self, w: &[D], y: &mut [D]) {
+        let m = sym_len(NX);
+        let x = SVector::<D, NX>::from_fn(|i, _| w[i]);
+        let p = unpack(&w[NX..NX + m]);
+        let u = SVector::<D, NU>::from_fn(|i, _| w[NX + m + i]);
+        y[0] = self.cost.stage(self.t, &x, &p, &u);
+        if self.terminal {
+            y[0] += self.cost.terminal(&x, &p);
+        }
+    }
+}
+
+/// If the cost declares [`Cost::affine_in_covariance`], probes it: the
+/// exact Hessian of the first and the last stage's cost (the terminal cost
+/// included) at three points (states and controls of magnitude about 1,
+/// positive definite covariances) must have no entry in a covariance row.
+/// `Ok` when it has none or when the cost does not declare it; otherwise
+/// the entry, its step and its value.
+pub fn covariance_affine<C: Cost<NX, NU>, const NX: usize, const NU: usize>(
+    cost: &C,
+    horizon: usize,
+) -> Result<(), ModelError> {
+    if !cost.affine_in_covariance() {
+        return Ok(());
+    }
+    let m = sym_len(NX);
+    let n = NX + m + NU;
+    let mut ws = HessianWorkspace::new();
+    let (mut val, mut jac, mut hess) = ([0.0], DMatrix::zeros(1, n), DMatrix::zeros(n, n));
+    let steps = [1, horizon.max(1)];
+    for (probe, &t) in (0..3).flat_map(|p| steps.iter().map(move |t| (p, t))) {
+        let f = CostWithTerminal::<C, NX, NU> {
+            cost,
+            t,
+            terminal: t == horizon,
+        };
+        let w = affinity_probe::<NX, NU>(probe);
+        tlqg_ad::hessian_weighted(&f, &w, &[1.0], &mut val, &mut jac, &mut hess, &mut ws);
+        let scale = 1.0 + hess.amax();
+        for a in NX..NX + m {
+            for b in 0..n {
+                let h = hess[(a, b)];
+                if h.abs() > 1e-12 * scale || !h.is_finite() {
+                    let name = |i: usize| {
+                        if i < NX {
+                            format!("x[{i}]")
+                        } else if i < NX + m {
+                            let (r, c) = crate::sym::sym_entry(NX, i - NX);
+                            format!("P[{r},{c}]")
+                        } else {
+                            format!("u[{}]", i - NX - m)
+                        }
+                    };
+                    return Err(ModelError::FalseDeclaration {
+                        what: "the cost".into(),
+                        declaration: "affine_in_covariance".into(),
+                        evidence: format!(
+                            "its second derivative in {} and {} is {h:e} at step {t} (probe point {probe})",
+                            name(a),
+                            name(b)
+                        ),
+                    });
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Probe point `k` of [`covariance_affine`]: `[x; P (packed); u]` with
+/// entries of `x` and `u` between -1.5 and 1.5 and a diagonally dominant
+/// `P`.
+fn affinity_probe<const NX: usize, const NU: usize>(k: usize) -> Vec<f64> {
+    let m = sym_len(NX);
+    let wave = |i: usize| (1.7 * i as f64 + 2.3 * k as f64 + 0.4).sin();
+    let mut w: Vec<f64> = (0..NX + m + NU).map(|i| 1.5 * wave(i)).collect();
+    let mut p = nalgebra::DMatrix::<f64>::from_fn(NX, NX, |i, j| 0.1 * wave(NX + i * NX + j));
+    p = (&p + p.transpose()) * 0.5;
+    for i in 0..NX {
+        p[(i, i)] = 1.0 + 0.5 * (wave(3 * NX + i)).abs() + 0.1 * NX as f64;
+    }
+    let mut q = 0;
+    for j in 0..NX {
+        for i in j..NX {
+            w[NX + q] = p[(i, j)];
+            q += 1;
+        }
+    }
+    w
 }

@@ -30,6 +30,18 @@ pub trait Cost<const NX: usize, const NU: usize> {
     fn validate(&self) -> Result<(), ModelError> {
         Ok(())
     }
+
+    /// Whether the cost (stage and terminal) is `g_t(x, u) + tr(C_t P)`
+    /// with constant `C_t`: affine in the covariance, with no term mixing
+    /// `P` with `x` or `u`, so that no second derivative involves `P`. The
+    /// solver then takes the cost's Hessian over `x` and `u` only (for 12
+    /// states 18 directions instead of 96). Default `false`, always
+    /// correct; a problem whose cost declares it falsely is refused when it
+    /// is built ([`check::covariance_affine`](crate::check::covariance_affine)
+    /// probes the Hessian).
+    fn affine_in_covariance(&self) -> bool {
+        false
+    }
 }
 
 /// `tr(P+_t)`: the filter's predicted uncertainty.
@@ -45,6 +57,9 @@ impl<const NX: usize, const NU: usize> Cost<NX, NU> for TraceCost {
         _u: &SVector<D, NU>,
     ) -> D {
         p.trace()
+    }
+    fn affine_in_covariance(&self) -> bool {
+        true
     }
 }
 
@@ -84,6 +99,9 @@ impl<const NX: usize, const NU: usize> Cost<NX, NU> for ControlEffort<NU> {
     }
     fn validate(&self) -> Result<(), ModelError> {
         crate::belief::check_covariance("control weight W_u", &self.weight, false)
+    }
+    fn affine_in_covariance(&self) -> bool {
+        true
     }
 }
 
@@ -143,6 +161,9 @@ impl<const NX: usize, const NU: usize> Cost<NX, NU> for ObstacleBarrier {
         }
         Ok(())
     }
+    fn affine_in_covariance(&self) -> bool {
+        true
+    }
 }
 
 /// The built-in cost terms, as one type so that they can be listed together.
@@ -176,6 +197,13 @@ impl<const NX: usize, const NU: usize> Cost<NX, NU> for BuiltinCost<NU> {
             Self::Trace(c) => Cost::<NX, NU>::validate(c),
             Self::Effort(c) => Cost::<NX, NU>::validate(c),
             Self::Barrier(c) => Cost::<NX, NU>::validate(c),
+        }
+    }
+    fn affine_in_covariance(&self) -> bool {
+        match self {
+            Self::Trace(c) => Cost::<NX, NU>::affine_in_covariance(c),
+            Self::Effort(c) => Cost::<NX, NU>::affine_in_covariance(c),
+            Self::Barrier(c) => Cost::<NX, NU>::affine_in_covariance(c),
         }
     }
 }
@@ -220,6 +248,9 @@ impl<C: Cost<NX, NU>, const NX: usize, const NU: usize> Cost<NX, NU> for Term<C>
             self.weight,
         )?;
         self.cost.validate()
+    }
+    fn affine_in_covariance(&self) -> bool {
+        !self.enabled || self.cost.affine_in_covariance()
     }
 }
 
@@ -339,6 +370,9 @@ impl<C: Cost<NX, NU>, const NX: usize, const NU: usize> Cost<NX, NU> for CostSum
     fn validate(&self) -> Result<(), ModelError> {
         self.terms.iter().try_for_each(|t| t.validate())
     }
+    fn affine_in_covariance(&self) -> bool {
+        self.terms.iter().all(|t| t.affine_in_covariance())
+    }
 }
 
 impl<A: Cost<NX, NU>, B: Cost<NX, NU>, const NX: usize, const NU: usize> Cost<NX, NU> for (A, B) {
@@ -357,6 +391,9 @@ impl<A: Cost<NX, NU>, B: Cost<NX, NU>, const NX: usize, const NU: usize> Cost<NX
     fn validate(&self) -> Result<(), ModelError> {
         self.0.validate()?;
         self.1.validate()
+    }
+    fn affine_in_covariance(&self) -> bool {
+        self.0.affine_in_covariance() && self.1.affine_in_covariance()
     }
 }
 

@@ -79,6 +79,16 @@ pub enum ModelError {
         /// The time step.
         step: usize,
     },
+    /// A model or cost declares a property that its derivatives contradict.
+    #[error("{what} declares {declaration}, but {evidence}")]
+    FalseDeclaration {
+        /// What declares it, e.g. `"the cost"`.
+        what: String,
+        /// The declaration, e.g. `"affine_in_covariance"`.
+        declaration: String,
+        /// The derivative that contradicts it, where.
+        evidence: String,
+    },
     /// The innovation variance of a measurement is not positive, so the
     /// Kalman update is undefined.
     #[error(

@@ -20,6 +20,17 @@ pub const fn sym_index(n: usize, i: usize, j: usize) -> usize {
     c * n - c * (c + 1) / 2 + r
 }
 
+/// The entry `(i, j)`, `i >= j`, at packed index `k` of an `n x n`
+/// symmetric matrix (the inverse of [`sym_index`]).
+pub const fn sym_entry(n: usize, k: usize) -> (usize, usize) {
+    let (mut c, mut k) = (0, k);
+    while c < n && k >= n - c {
+        k -= n - c;
+        c += 1;
+    }
+    (c + k, c)
+}
+
 /// Writes the lower triangle of `p` into `out` (length `sym_len(N)`).
 ///
 /// # Panics
@@ -67,5 +78,10 @@ mod tests {
         assert_eq!(sym_index(3, 2, 1), 4);
         assert_eq!(sym_index(3, 1, 2), 4);
         assert_eq!(sym_len(4), 10);
+        for k in 0..sym_len(5) {
+            let (i, j) = sym_entry(5, k);
+            assert!(i >= j && i < 5);
+            assert_eq!(sym_index(5, i, j), k);
+        }
     }
 }

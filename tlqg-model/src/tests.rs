@@ -438,3 +438,96 @@ fn sensors_declare_their_beacons() {
     let linear = LinearSensor::<2>::new(&DMatrix::identity(2, 2), &[0.1, 0.1]).unwrap();
     assert!(Observation::<2>::beacons(&linear).is_empty());
 }
+
+/// A cost that declares [`Cost::affine_in_covariance`] whatever it is:
+/// `tr(P) + a tr(P) x_0 + b tr(P P)` (affine in `P` only for `a = b = 0`),
+/// the `P` terms at the terminal step alone when `terminal_only`.
+struct Declared {
+    a: f64,
+    b: f64,
+    terminal_only: bool,
+}
+
+impl Declared {
+    fn value<D: Scalar>(&self, x: &SVector<D, 3>, p: &SMatrix<D, 3, 3>) -> D {
+        p.trace() + p.trace() * x[0] * self.a + (p * p).trace() * self.b
+    }
+}
+
+impl Cost<3, 2> for Declared {
+    fn stage<D: Scalar>(
+        &self,
+        _t: usize,
+        x: &SVector<D, 3>,
+        p: &SMatrix<D, 3, 3>,
+        u: &SVector<D, 2>,
+    ) -> D {
+        let effort = u.dot(u) * 0.02;
+        if self.terminal_only {
+            p.trace() + effort
+        } else {
+            self.value(x, p) + effort
+        }
+    }
+    fn terminal<D: Scalar>(&self, x: &SVector<D, 3>, p: &SMatrix<D, 3, 3>) -> D {
+        if self.terminal_only {
+            self.value(x, p)
+        } else {
+            D::from(0.0)
+        }
+    }
+    fn affine_in_covariance(&self) -> bool {
+        true
+    }
+}
+
+#[test]
+fn covariance_affinity_declarations_are_probed() {
+    // The built-in terms declare it truly.
+    let paper = CostSum::paper(SMatrix::<f64, 2, 2>::identity() * 0.02);
+    assert!(Cost::<3, 2>::affine_in_covariance(&paper));
+    check::covariance_affine::<_, 3, 2>(&paper, 40).unwrap();
+    let honest = Declared {
+        a: 0.0,
+        b: 0.0,
+        terminal_only: false,
+    };
+    check::covariance_affine::<_, 3, 2>(&honest, 40).unwrap();
+    // A product of P and x, a square of P, at a stage or only in the
+    // terminal cost: refused, naming the entries.
+    for (a, b, terminal_only, entry) in [
+        (0.5, 0.0, false, "x[0]"),
+        (0.0, 0.3, false, "P["),
+        (0.5, 0.0, true, "x[0]"),
+    ] {
+        let false_claim = Declared {
+            a,
+            b,
+            terminal_only,
+        };
+        let err = check::covariance_affine::<_, 3, 2>(&false_claim, 40).unwrap_err();
+        let msg = err.to_string();
+        assert!(
+            matches!(err, ModelError::FalseDeclaration { .. })
+                && msg.contains("affine_in_covariance")
+                && msg.contains(entry)
+                && msg.contains(if terminal_only { "step 40" } else { "step 1" }),
+            "{msg}"
+        );
+    }
+    // A cost that does not declare it (the default) is not probed.
+    struct Curved;
+    impl Cost<3, 2> for Curved {
+        fn stage<D: Scalar>(
+            &self,
+            _t: usize,
+            _x: &SVector<D, 3>,
+            p: &SMatrix<D, 3, 3>,
+            _u: &SVector<D, 2>,
+        ) -> D {
+            (p * p).trace()
+        }
+    }
+    assert!(!Cost::<3, 2>::affine_in_covariance(&Curved));
+    check::covariance_affine::<_, 3, 2>(&Curved, 40).unwrap();
+}

@@ -269,6 +269,7 @@ where
             }
         }
         self.cost.validate()?;
+        tlqg_model::check::covariance_affine(&self.cost, self.horizon)?;
         if let Some(g) = &self.goal {
             for i in 0..NX {
                 if !g.center[i].is_finite() {

@@ -415,3 +415,33 @@ fn control_scale_follows_the_effort_weights() {
         Vector2::from_element(1.5 / 2f64.sqrt())
     );
 }
+
+/// A cost affine in the covariance ([`tlqg_model::Cost::affine_in_covariance`])
+/// has its Hessian taken over `(x_t, u_{t-1})` alone: the windows equal
+/// those of the full Hessian over `(x_t, P_t, u_{t-1})` to rounding.
+#[test]
+fn covariance_affine_cost_hessian_matches_the_full_one() {
+    let p = problem(6);
+    let settings = Settings::default();
+    let (mut s, _) = perturbed(&p, &settings);
+    s.meas.primal_inf = 0.0;
+    assert!(
+        s.xu.is_some(),
+        "the paper's cost and the barrier are affine in P"
+    );
+    let reduced = s.eval_hessians().unwrap();
+    s.xu = None;
+    let full = s.eval_hessians().unwrap();
+    let scale = full
+        .iter()
+        .flat_map(|w| w.iter())
+        .fold(1.0f64, |m, v| m.max(v.abs()));
+    for (t, (a, b)) in reduced.iter().zip(&full).enumerate() {
+        let d = (a - b).amax();
+        assert!(
+            d <= 1e-12 * scale,
+            "stage {}: windows differ by {d:e}",
+            t + 1
+        );
+    }
+}

@@ -295,9 +295,27 @@ where
         let x = SVector::<D, NX>::from_fn(|i, _| v[i]);
         let pm: SMatrix<D, NX, NX> = unpack(&v[NX..NX + m]);
         let u = SVector::<D, NU>::from_fn(|i, _| v[NX + m + i]);
-        let mut c = self.p.cost.stage(self.t, &x, &pm, &u);
+        self.eval_parts(&x, &pm, &u, y);
+    }
+}
+
+impl<M, S, C, G, const NX: usize, const NU: usize> ObjFn<'_, M, S, C, G, NX, NU>
+where
+    C: Cost<NX, NU>,
+    G: StageConstraints<NX, NU>,
+{
+    /// [`ObjFn`]'s outputs at `(x, P, u)`.
+    fn eval_parts<D: Scalar>(
+        &self,
+        x: &SVector<D, NX>,
+        pm: &SMatrix<D, NX, NX>,
+        u: &SVector<D, NU>,
+        y: &mut [D],
+    ) {
+        let (x, u) = (*x, *u);
+        let mut c = self.p.cost.stage(self.t, &x, pm, &u);
         if self.t == self.p.horizon {
-            c += self.p.cost.terminal(&x, &pm);
+            c += self.p.cost.terminal(&x, pm);
         }
         y[0] = c;
         let nk = self.p.keep_out.len();
@@ -311,5 +329,33 @@ where
         for i in 0..self.p.constraints.count() {
             y[1 + nk + i] = self.p.constraints.eval(i, self.t, &x, &u);
         }
+    }
+}
+
+/// [`ObjFn`] over `[x_t, u_{t-1}]` alone, with `P+_t` held at `pm`: for
+/// costs [affine in the covariance](Cost::affine_in_covariance), whose
+/// Hessian has no `P` rows (the constraints never depend on `P`).
+pub(crate) struct ObjXuFn<'a, M, S, C, G, const NX: usize, const NU: usize> {
+    pub f: ObjFn<'a, M, S, C, G, NX, NU>,
+    pub pm: SMatrix<f64, NX, NX>,
+}
+
+impl<M, S, C, G, const NX: usize, const NU: usize> VectorFunction
+    for ObjXuFn<'_, M, S, C, G, NX, NU>
+where
+    C: Cost<NX, NU>,
+    G: StageConstraints<NX, NU>,
+{
+    fn n_in(&self) -> usize {
+        NX + NU
+    }
+    fn n_out(&self) -> usize {
+        self.f.n_out()
+    }
+    fn eval<D: Scalar>(&self, v: &[D], y: &mut [D]) {
+        let x = SVector::<D, NX>::from_fn(|i, _| v[i]);
+        let u = SVector::<D, NU>::from_fn(|i, _| v[NX + i]);
+        let pm = self.pm.map(D::from);
+        self.f.eval_parts(&x, &pm, &u, y);
     }
 }

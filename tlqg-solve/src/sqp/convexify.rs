@@ -121,7 +121,7 @@ where
             let w22 = &mut prep.w22[(t - 1) * ns * ns..t * ns * ns];
             let q0 = &mut prep.q0[(t - 1) * nz * nz..t * nz * nz];
             let lin0 = &mut prep.lin0[(t - 1) * nz..t * nz];
-            window_terms::<NX, NU>(w, f, cbar, w22, q0, lin0, ws);
+            window_terms::<NX, NU>(w, f, cbar, w22, q0, lin0, ws, blocked(ns));
         }
     }
 
@@ -158,7 +158,7 @@ where
         qcorr.fill(0.0);
         let mut ok = true;
         for t in (1..=l.k).rev() {
-            stage_quadratic::<NX, NU>(&prep, t, &v, &mut ws);
+            stage_quadratic::<NX, NU>(&prep, t, &v, &mut ws, blocked(ns));
             let Some((quu, chol)) =
                 reduced_control_hessian::<NU>(&ws.q, ns, mu, &self.shift_weight)
             else {
@@ -253,8 +253,10 @@ fn augmented_dynamics<const NX: usize, const NU: usize>(
 
 /// The stage window `w`'s blocks over `z` (`W11`), `z` and `s` (`W12`) and
 /// `s` (`W22`), symmetrised, and the `mu`-independent part of the stage's
-/// quadratic: `w22`, `Q0 = W11 + W12 F + F^T W21` and `lin0 = W12 cbar`.
+/// quadratic: `w22`, `Q0 = W11 + W12 F + F^T W21` and `lin0 = W12 cbar`
+/// (`dense`: the product by [`gemm`], see [`blocked`]).
 #[inline(always)]
+#[allow(clippy::too_many_arguments)]
 fn window_terms<const NX: usize, const NU: usize>(
     w: &DMatrix<f64>,
     f: &[f64],
@@ -263,6 +265,7 @@ fn window_terms<const NX: usize, const NU: usize>(
     q0: &mut [f64],
     lin0: &mut [f64],
     ws: &mut SweepWork,
+    dense: bool,
 ) {
     let ns = NX + sym_len(NX);
     let nz = ns + NU;
@@ -279,7 +282,11 @@ fn window_terms<const NX: usize, const NU: usize>(
     }
     // S = W12 F (`nz x nz`), then Q0 = W11 + S + S^T.
     let s = &mut ws.s;
-    times_f(w12, nz, f, NX, ns, s);
+    if dense {
+        gemm(s, nz, nz, w12, false, f, ns, 0.0);
+    } else {
+        times_f(w12, nz, f, NX, ns, s);
+    }
     for j in 0..nz {
         for i in 0..=j {
             let v = 0.5 * (w[(i, j)] + w[(j, i)]) + s[i + j * nz] + s[j + i * nz];
@@ -293,13 +300,15 @@ fn window_terms<const NX: usize, const NU: usize>(
 /// Stage `t`'s quadratic model over `z = (x_{t-1}, P_{t-1}, u_{t-1})` with
 /// the cost-to-go Hessian `v` of the stages after it: `Q = Q0 + F^T M F`
 /// and `lin = lin0 + F^T M cbar` with `M = W22 + V`, into `ws.q` (`nz x nz`,
-/// column-major) and `ws.lin`.
+/// column-major) and `ws.lin` (`dense`: the products by [`gemm`], see
+/// [`blocked`]).
 #[inline(always)]
 fn stage_quadratic<const NX: usize, const NU: usize>(
     prep: &SweepStages,
     t: usize,
     v: &[f64],
     ws: &mut SweepWork,
+    dense: bool,
 ) {
     let ns = NX + sym_len(NX);
     let nz = ns + NU;
@@ -316,16 +325,29 @@ fn stage_quadratic<const NX: usize, const NU: usize>(
     for ((o, &a), &b) in mm.iter_mut().zip(w22).zip(v) {
         *o = a + b;
     }
-    times_f(mm, ns, f, NX, ns, mf);
     cols_times(mm, ns, cbar, 0..ns, mc);
-    // Q's upper triangle (dot products of F's and MF's columns), mirrored.
     let q0 = &prep.q0[(t - 1) * nz * nz..t * nz * nz];
-    for j in 0..nz {
-        let mfj = &mf[j * ns..(j + 1) * ns];
-        for i in 0..=j {
-            let qv = q0[i + j * nz] + f_col_dot(f, i, NX, ns, mfj);
-            q[i + j * nz] = qv;
-            q[j + i * nz] = qv;
+    if dense {
+        // MF = M F, Q = Q0 + F^T MF by blocked products, the upper
+        // triangle mirrored.
+        gemm(mf, ns, nz, mm, false, f, ns, 0.0);
+        q.copy_from_slice(q0);
+        gemm(q, nz, nz, f, true, mf, ns, 1.0);
+        for j in 0..nz {
+            for i in 0..j {
+                q[j + i * nz] = q[i + j * nz];
+            }
+        }
+    } else {
+        times_f(mm, ns, f, NX, ns, mf);
+        // Q's upper triangle (dot products of F's and MF's columns), mirrored.
+        for j in 0..nz {
+            let mfj = &mf[j * ns..(j + 1) * ns];
+            for i in 0..=j {
+                let qv = q0[i + j * nz] + f_col_dot(f, i, NX, ns, mfj);
+                q[i + j * nz] = qv;
+                q[j + i * nz] = qv;
+            }
         }
     }
     let lin0 = &prep.lin0[(t - 1) * nz..t * nz];
@@ -408,6 +430,48 @@ fn stage_gains_and_block<const NX: usize, const NU: usize>(
     }
 }
 
+/// Augmented states from which the sweep's dense products go to faer's
+/// blocked kernels: below (paper-car's 9), fixed-size loops that skip
+/// `F`'s zero block are faster; from 4 states (14) on the kernels are
+/// (evaluation time 10% less at nx = 4, 20% at nx = 8).
+const BLOCKED_FROM: usize = 12;
+
+/// Whether the sweep with `ns` augmented states uses [`gemm`].
+#[inline(always)]
+fn blocked(ns: usize) -> bool {
+    ns >= BLOCKED_FROM
+}
+
+/// `out = beta out + op(X) Y` for column-major `X` (`k x rows` when
+/// `x_t`, else `rows x k`), `Y` (`k x cols`) and `out` (`rows x cols`), by
+/// faer's blocked kernels on one thread (`beta` is 0 or 1).
+#[allow(clippy::too_many_arguments)]
+fn gemm(
+    out: &mut [f64],
+    rows: usize,
+    cols: usize,
+    x: &[f64],
+    x_t: bool,
+    y: &[f64],
+    k: usize,
+    beta: f64,
+) {
+    use faer::{Accum, MatMut, MatRef, Par, linalg::matmul::matmul};
+    let dst = MatMut::from_column_major_slice_mut(out, rows, cols);
+    let lhs = if x_t {
+        MatRef::from_column_major_slice(x, k, rows).transpose()
+    } else {
+        MatRef::from_column_major_slice(x, rows, k)
+    };
+    let rhs = MatRef::from_column_major_slice(y, k, cols);
+    let acc = if beta == 0.0 {
+        Accum::Replace
+    } else {
+        Accum::Add
+    };
+    matmul(dst, acc, lhs, rhs, 1.0, Par::Seq);
+}
+
 /// The rows of column `j` of the sweep's `F` that can be nonzero: all but
 /// the first `nx` for a `P` column (the dynamics do not depend on `P`).
 pub(super) fn f_rows(j: usize, nx: usize, ns: usize) -> std::ops::Range<usize> {
@@ -460,6 +524,63 @@ pub(super) fn cols_times(
         let ck = c[k];
         for (o, &xik) in out.iter_mut().zip(&x[k * rows..(k + 1) * rows]) {
             *o += xik * ck;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The blocked products and the fixed-size loops give the same stage
+    /// quadratic (to rounding) on a 12-state window.
+    #[test]
+    fn blocked_and_looped_stage_quadratics_agree() {
+        const NX: usize = 12;
+        const NU: usize = 6;
+        let ns = NX + sym_len(NX);
+        let nz = ns + NU;
+        let mut out = Vec::new();
+        for dense in [false, true] {
+            let mut sw = Sweep::default();
+            sw.fit(1, ns, nz);
+            // (The same pseudo-random data for both.)
+            let mut seed = 11u64;
+            let mut rr = move || {
+                seed = seed
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                ((seed >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+            };
+            // F with its structural zero block, as `augmented_dynamics`
+            // leaves it.
+            for j in 0..nz {
+                for i in f_rows(j, NX, ns) {
+                    sw.prep.f[i + j * ns] = rr();
+                }
+            }
+            sw.prep.cbar.iter_mut().for_each(|v| *v = rr());
+            let w = DMatrix::from_fn(nz + ns, nz + ns, |_, _| rr());
+            let v: Vec<f64> = (0..ns * ns).map(|_| rr()).collect();
+            let Sweep { prep, work, .. } = &mut sw;
+            let (w22, q0, lin0) = (&mut prep.w22, &mut prep.q0, &mut prep.lin0);
+            window_terms::<NX, NU>(&w, &prep.f, &prep.cbar, w22, q0, lin0, work, dense);
+            stage_quadratic::<NX, NU>(prep, 1, &v, work, dense);
+            out.push((work.q.clone(), work.lin.clone()));
+        }
+        let scale = out[0].0.iter().fold(1.0f64, |m, v| m.max(v.abs()));
+        for (a, b) in out[0].0.iter().zip(&out[1].0) {
+            assert!((a - b).abs() <= 1e-12 * scale, "Q: {a} vs {b}");
+        }
+        for (a, b) in out[0].1.iter().zip(&out[1].1) {
+            assert!((a - b).abs() <= 1e-12 * scale, "lin: {a} vs {b}");
+        }
+        // Q is symmetric either way.
+        let q = &out[1].0;
+        for j in 0..nz {
+            for i in 0..j {
+                assert_eq!(q[i + j * nz], q[j + i * nz]);
+            }
         }
     }
 }

@@ -7,12 +7,12 @@ use super::state::Sqp;
 use crate::plan::Status;
 use crate::problem::StageConstraints;
 use crate::settings::HessianMode;
-use crate::transcription::{ObjFn, StageFn};
+use crate::transcription::{ObjFn, ObjXuFn, StageFn};
 use nalgebra::DMatrix;
 use std::time::Instant;
 use tlqg_ad::{hessian_weighted, jacobian};
 use tlqg_model::check::DynamicsFn;
-use tlqg_model::sym::{pack, sym_len};
+use tlqg_model::sym::{pack, sym_len, unpack};
 use tlqg_model::{Cost, Dynamics, Observation, jacobian_except_prior};
 
 /// Window positions (see [`Layout::wmap`] and [`Layout::vmap`]) of the
@@ -261,24 +261,51 @@ where
                 wts[1 + l.nk + i] = self.y[l.user_row(t, i)];
             }
         }
-        hessian_weighted(
-            &ObjFn { p: self.prob, t },
-            &c.v,
-            wts,
-            &mut c.oval,
-            &mut c.ojac,
-            &mut c.ohess,
-            &mut self.hws,
-        );
-        if c.ohess.as_slice().iter().any(|v| !v.is_finite()) {
-            return Err(non_finite("Hessian of the cost or constraints", t));
+        let f = ObjFn { p: self.prob, t };
+        if let Some(xu) = &mut self.xu {
+            // A cost affine in the covariance (and constraints that never
+            // depend on it): the Hessian over (x_t, u_{t-1}) alone, the
+            // P rows being zero (for 12 states 3 instead of 78 passes).
+            let m = l.m;
+            xu.v[..NX].copy_from_slice(&c.v[..NX]);
+            xu.v[NX..].copy_from_slice(&c.v[NX + m..]);
+            let g = ObjXuFn {
+                f,
+                pm: unpack(&c.v[NX..NX + m]),
+            };
+            hessian_weighted(
+                &g,
+                &xu.v,
+                wts,
+                &mut xu.val,
+                &mut xu.jac,
+                &mut xu.hess,
+                &mut self.hws,
+            );
+            if xu.hess.as_slice().iter().any(|v| !v.is_finite()) {
+                return Err(non_finite("Hessian of the cost or constraints", t));
+            }
+            scatter_add(xu.hess.as_slice(), &xu.map, hw.as_mut_slice(), l.nwin());
+        } else {
+            hessian_weighted(
+                &f,
+                &c.v,
+                wts,
+                &mut c.oval,
+                &mut c.ojac,
+                &mut c.ohess,
+                &mut self.hws,
+            );
+            if c.ohess.as_slice().iter().any(|v| !v.is_finite()) {
+                return Err(non_finite("Hessian of the cost or constraints", t));
+            }
+            scatter_add(
+                c.ohess.as_slice(),
+                &self.win_maps.v,
+                hw.as_mut_slice(),
+                l.nwin(),
+            );
         }
-        scatter_add(
-            c.ohess.as_slice(),
-            &self.win_maps.v,
-            hw.as_mut_slice(),
-            l.nwin(),
-        );
         if let Some(prox) = &self.restoration {
             let uo = NX + l.m; // window offset of u_{t-1}
             for i in 0..NU {

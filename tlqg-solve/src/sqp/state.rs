@@ -64,6 +64,17 @@ pub(crate) struct StageCache {
     pub(super) v: Vec<f64>,
 }
 
+/// Buffers of the cost's Hessian over `(x_t, u_{t-1})` alone: the input,
+/// the outputs' values and Jacobian, the Hessian, and its entries' window
+/// positions.
+pub(crate) struct XuHessian {
+    pub(super) v: Vec<f64>,
+    pub(super) val: Vec<f64>,
+    pub(super) jac: DMatrix<f64>,
+    pub(super) hess: DMatrix<f64>,
+    pub(super) map: Vec<usize>,
+}
+
 pub(crate) struct Sqp<'a, M, S, C, G, const NX: usize, const NU: usize> {
     pub(crate) prob: &'a Problem<M, S, C, G, NX, NU>,
     pub(crate) set: &'a Settings,
@@ -109,6 +120,9 @@ pub(crate) struct Sqp<'a, M, S, C, G, const NX: usize, const NU: usize> {
     pub(crate) aug_windows: Vec<DMatrix<f64>>,
     /// Where the stage vectors' entries sit in a window.
     pub(super) win_maps: WindowMaps,
+    /// The cost's Hessian over `(x_t, u_{t-1})` alone, when the cost is
+    /// affine in the covariance (see `Sqp::objective_hessian`).
+    pub(crate) xu: Option<XuHessian>,
     /// The restoration phase's objective while it runs (see
     /// `restoration.rs`), and the phases run so far.
     pub(super) restoration: Option<Proximity<NU>>,
@@ -174,6 +188,20 @@ where
                 v: (0..lay.nv()).map(|a| lay.vmap(a)).collect(),
                 d: (0..NX + NU).collect(),
             },
+            xu: prob.cost.affine_in_covariance().then(|| {
+                let nout = 1 + prob.keep_out.len() + prob.constraints.count();
+                let m = lay.m;
+                XuHessian {
+                    v: vec![0.0; NX + NU],
+                    val: vec![0.0; nout],
+                    jac: DMatrix::zeros(nout, NX + NU),
+                    hess: DMatrix::zeros(NX + NU, NX + NU),
+                    map: (0..NX)
+                        .map(|a| lay.vmap(a))
+                        .chain((0..NU).map(|a| lay.vmap(NX + m + a)))
+                        .collect(),
+                }
+            }),
             feedback_trials: true,
             restoration: None,
             restorations: 0,
