@@ -1,7 +1,8 @@
 //! A cost of your own plugged into paper-car: penalise the heading's
 //! uncertainty more than the position's, and reward speed-smooth plans, next
 //! to problem.md's trace and effort terms (a tuple mixes built-in and own
-//! costs; each term can be weighted or switched off by name).
+//! costs; each term can be weighted or switched off by name). The term
+//! declares itself affine in the covariance, as the built-in ones do.
 //!
 //! `cargo run --release --example custom_cost`
 use nalgebra::{Matrix2, SMatrix, SVector};
@@ -24,6 +25,12 @@ impl Cost<3, 2> for HeadingUncertainty {
         _u: &SVector<D, 2>,
     ) -> D {
         p[(2, 2)] * self.w
+    }
+    // Affine in the covariance (no second derivative involves P): the
+    // solver then takes this cost's Hessian over x and u only. Building
+    // the problem probes the claim and refuses it if it is false.
+    fn affine_in_covariance(&self) -> bool {
+        true
     }
 }
 

@@ -445,3 +445,39 @@ fn covariance_affine_cost_hessian_matches_the_full_one() {
         );
     }
 }
+
+/// `Problem::build` probes a cost's claim to be affine in the covariance and
+/// refuses a false one.
+#[test]
+fn a_false_covariance_affinity_claim_is_refused_at_build() {
+    #[derive(Clone)]
+    struct Claims;
+    impl tlqg_model::Cost<3, 2> for Claims {
+        fn stage<D: Scalar>(
+            &self,
+            _t: usize,
+            x: &SVector<D, 3>,
+            p: &nalgebra::SMatrix<D, 3, 3>,
+            _u: &SVector<D, 2>,
+        ) -> D {
+            p.trace() * x[1]
+        }
+        fn affine_in_covariance(&self) -> bool {
+            true
+        }
+    }
+    let model = problem(6).model().clone();
+    let err = Problem::builder(model, Claims)
+        .horizon(6)
+        .start(Vector3::new(2.0, -1.0, 0.0))
+        .build()
+        .err()
+        .expect("refused");
+    assert!(
+        matches!(
+            err,
+            crate::SolveError::Model(tlqg_model::ModelError::FalseDeclaration { .. })
+        ) && err.to_string().contains("x[1]"),
+        "{err}"
+    );
+}
