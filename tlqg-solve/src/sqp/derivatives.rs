@@ -184,6 +184,7 @@ where
         let prob = self.prob;
         let l = &self.lay;
         let c = &mut self.stages[t - 1];
+        let hs = &mut self.hs;
         // Dynamics: -lambda_dyn . f over (x_{t-1}, u_{t-1}), second-order forward.
         for (i, v) in wd.iter_mut().enumerate() {
             *v = -self.y[l.dyn_row(t) + i];
@@ -192,9 +193,9 @@ where
             &DynamicsFn::<M, NX, NU>(prob.model.dynamics()),
             &c.w[..NX + NU],
             &wd[..],
-            &mut c.dval,
-            &mut c.djac,
-            &mut c.dhess,
+            &mut hs.dval,
+            &mut hs.djac,
+            &mut hs.dhess,
             &mut self.hws,
         );
         // Covariance: -lambda_cov . Phi over w, forward over reverse,
@@ -207,22 +208,23 @@ where
             &self.taylors[t - 1],
             &self.prior[t - 1],
             wc,
-            &mut c.cgrad,
-            &mut c.shess,
+            &mut hs.cgrad,
+            &mut hs.shess,
             &mut self.jws,
         );
-        if c.shess
+        if hs
+            .shess
             .as_slice()
             .iter()
-            .chain(c.dhess.as_slice())
+            .chain(hs.dhess.as_slice())
             .any(|v| !v.is_finite())
         {
             return Err(non_finite("Hessian of the dynamics or covariance step", t));
         }
         // (x_{t-1}, u_{t-1}) lead the stage vector `w`.
         let (wm, dm) = (&self.win_maps.w, &self.win_maps.d);
-        scatter_add(c.dhess.as_slice(), dm, c.shess.as_mut_slice(), l.nw());
-        scatter_add(c.shess.as_slice(), wm, hw.as_mut_slice(), l.nwin());
+        scatter_add(hs.dhess.as_slice(), dm, hs.shess.as_mut_slice(), l.nw());
+        scatter_add(hs.shess.as_slice(), wm, hw.as_mut_slice(), l.nwin());
         Ok(())
     }
 
@@ -293,14 +295,14 @@ where
                 wts,
                 &mut c.oval,
                 &mut c.ojac,
-                &mut c.ohess,
+                &mut self.hs.ohess,
                 &mut self.hws,
             );
-            if c.ohess.as_slice().iter().any(|v| !v.is_finite()) {
+            if self.hs.ohess.as_slice().iter().any(|v| !v.is_finite()) {
                 return Err(non_finite("Hessian of the cost or constraints", t));
             }
             scatter_add(
-                c.ohess.as_slice(),
+                self.hs.ohess.as_slice(),
                 &self.win_maps.v,
                 hw.as_mut_slice(),
                 l.nwin(),

@@ -50,18 +50,39 @@ pub(crate) struct Measures {
 
 /// Per-stage derivative caches, allocated once.
 pub(crate) struct StageCache {
+    pub(super) sval: Vec<f64>,
+    pub(super) sjac: DMatrix<f64>,
+    pub(super) oval: Vec<f64>,
+    pub(super) ojac: DMatrix<f64>,
+    pub(super) w: Vec<f64>,
+    pub(super) v: Vec<f64>,
+}
+
+/// The buffers of one stage's Hessians while they are summed into its
+/// window (the dynamics', the covariance step's and the cost's), shared by
+/// the stages.
+pub(crate) struct HessianScratch {
     pub(super) dval: Vec<f64>,
     pub(super) djac: DMatrix<f64>,
     pub(super) dhess: DMatrix<f64>,
     pub(super) cgrad: Vec<f64>,
-    pub(super) sval: Vec<f64>,
-    pub(super) sjac: DMatrix<f64>,
     pub(super) shess: DMatrix<f64>,
-    pub(super) oval: Vec<f64>,
-    pub(super) ojac: DMatrix<f64>,
     pub(super) ohess: DMatrix<f64>,
-    pub(super) w: Vec<f64>,
-    pub(super) v: Vec<f64>,
+}
+
+impl HessianScratch {
+    /// The buffers for a stage of `lay` (`nx` states, `nu` controls).
+    fn new(lay: &Layout, nx: usize, nu: usize) -> Self {
+        let (nw, nv) = (lay.nw(), lay.nv());
+        Self {
+            dval: vec![0.0; nx],
+            djac: DMatrix::zeros(nx, nx + nu),
+            dhess: DMatrix::zeros(nx + nu, nx + nu),
+            cgrad: vec![0.0; nw],
+            shess: DMatrix::zeros(nw, nw),
+            ohess: DMatrix::zeros(nv, nv),
+        }
+    }
 }
 
 /// Buffers of the cost's Hessian over `(x_t, u_{t-1})` alone: the input,
@@ -84,6 +105,8 @@ pub(crate) struct Sqp<'a, M, S, C, G, const NX: usize, const NU: usize> {
     /// Multipliers in row order (covariance rows from the adjoint).
     pub(crate) y: Vec<f64>,
     pub(crate) stages: Vec<StageCache>,
+    /// The Hessians' per-stage buffers (see [`HessianScratch`]).
+    pub(crate) hs: HessianScratch,
     /// Every stage's model derivatives at the iterate (from
     /// [`Sqp::eval_first`]; the Hessians reuse them).
     pub(crate) taylors: Vec<StageTaylor<NX, NU>>,
@@ -161,7 +184,8 @@ where
         let lay = Layout::new(prob);
         let (u, x_guess, y_guess) = checked_guess(guess, lay.k)?;
         let it = initial_iterate(prob, u, x_guess)?;
-        let stages = (0..lay.k).map(|_| StageCache::new(&lay, NX, NU)).collect();
+        let stages = (0..lay.k).map(|_| StageCache::new(&lay, NX)).collect();
+        let hs = HessianScratch::new(&lay, NX, NU);
         let (a_sym, a_ord) = empty_pattern();
         let (p_sym, p_ord) = empty_pattern();
         let control_scale: [f64; NU] = prob.control_scale().into();
@@ -172,6 +196,7 @@ where
             it,
             meas: Measures::default(),
             stages,
+            hs,
             taylors: Vec::new(),
             prior: Vec::new(),
             jws: JacobianWorkspace::new(),
@@ -415,22 +440,16 @@ fn empty_pattern() -> (SymbolicSparseColMat<usize>, faer::sparse::Argsort<usize>
 }
 
 impl StageCache {
-    /// The buffers of one stage of `lay` (`nx` states, `nu` controls).
-    fn new(lay: &Layout, nx: usize, nu: usize) -> Self {
+    /// The buffers of one stage of `lay` (`nx` states).
+    fn new(lay: &Layout, nx: usize) -> Self {
         let (nw, nv) = (lay.nw(), lay.nv());
         let no = 1 + lay.nk + lay.ng;
         let ns = nx + sym_len(nx);
         Self {
-            dval: vec![0.0; nx],
-            djac: DMatrix::zeros(nx, nx + nu),
-            dhess: DMatrix::zeros(nx + nu, nx + nu),
-            cgrad: vec![0.0; nw],
             sval: vec![0.0; ns],
             sjac: DMatrix::zeros(ns, nw),
-            shess: DMatrix::zeros(nw, nw),
             oval: vec![0.0; no],
             ojac: DMatrix::zeros(no, nv),
-            ohess: DMatrix::zeros(nv, nv),
             w: vec![0.0; nw],
             v: vec![0.0; nv],
         }
