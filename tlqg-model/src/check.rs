@@ -15,7 +15,7 @@ use crate::dynamics::Dynamics;
 use crate::error::ModelError;
 use crate::sensor::Observation;
 use crate::sym::{sym_len, unpack};
-use nalgebra::{DMatrix, SVector};
+use nalgebra::{DMatrix, SMatrix, SVector};
 use std::fmt;
 use tlqg_ad::{
     FdError, FdOptions, FdReport, HessianWorkspace, JacobianWorkspace, Scalar, VectorFunction,
@@ -203,12 +203,21 @@ impl<C: Cost<NX, NU>, const NX: usize, const NU: usize> VectorFunction
         1
     }
     fn eval<D: Scalar>(&self, w: &[D], y: &mut [D]) {
-        let m = sym_len(NX);
-        let x = SVector::<D, NX>::from_fn(|i, _| w[i]);
-        let p = unpack(&w[NX..NX + m]);
-        let u = SVector::<D, NU>::from_fn(|i, _| w[NX + m + i]);
+        let (x, p, u) = cost_inputs::<D, NX, NU>(w);
         y[0] = self.cost.stage(self.t, &x, &p, &u);
     }
+}
+
+/// `(x, P, u)` from a cost's input `[x; P (packed); u]`.
+fn cost_inputs<D: Scalar, const NX: usize, const NU: usize>(
+    w: &[D],
+) -> (SVector<D, NX>, SMatrix<D, NX, NX>, SVector<D, NU>) {
+    let m = sym_len(NX);
+    (
+        SVector::from_fn(|i, _| w[i]),
+        unpack(&w[NX..NX + m]),
+        SVector::from_fn(|i, _| w[NX + m + i]),
+    )
 }
 
 /// Checks `A`, `B` and the second derivatives of `f` at `(x, u)`.
@@ -405,10 +414,7 @@ impl<C: Cost<NX, NU>, const NX: usize, const NU: usize> VectorFunction
         1
     }
     fn eval<D: Scalar>(&self, w: &[D], y: &mut [D]) {
-        let m = sym_len(NX);
-        let x = SVector::<D, NX>::from_fn(|i, _| w[i]);
-        let p = unpack(&w[NX..NX + m]);
-        let u = SVector::<D, NU>::from_fn(|i, _| w[NX + m + i]);
+        let (x, p, u) = cost_inputs::<D, NX, NU>(w);
         y[0] = self.cost.stage(self.t, &x, &p, &u);
         if self.terminal {
             y[0] += self.cost.terminal(&x, &p);
@@ -443,34 +449,40 @@ pub fn covariance_affine<C: Cost<NX, NU>, const NX: usize, const NU: usize>(
         let w = affinity_probe::<NX, NU>(probe);
         tlqg_ad::hessian_weighted(&f, &w, &[1.0], &mut val, &mut jac, &mut hess, &mut ws);
         let scale = 1.0 + hess.amax();
-        for a in NX..NX + m {
-            for b in 0..n {
+        let bad = (NX..NX + m)
+            .flat_map(|a| (0..n).map(move |b| (a, b)))
+            .find(|&(a, b)| {
                 let h = hess[(a, b)];
-                if h.abs() > 1e-12 * scale || !h.is_finite() {
-                    let name = |i: usize| {
-                        if i < NX {
-                            format!("x[{i}]")
-                        } else if i < NX + m {
-                            let (r, c) = crate::sym::sym_entry(NX, i - NX);
-                            format!("P[{r},{c}]")
-                        } else {
-                            format!("u[{}]", i - NX - m)
-                        }
-                    };
-                    return Err(ModelError::FalseDeclaration {
-                        what: "the cost".into(),
-                        declaration: "affine_in_covariance".into(),
-                        evidence: format!(
-                            "its second derivative in {} and {} is {h:e} at step {t} (probe point {probe})",
-                            name(a),
-                            name(b)
-                        ),
-                    });
-                }
-            }
+                h.abs() > 1e-12 * scale || !h.is_finite()
+            });
+        if let Some((a, b)) = bad {
+            return Err(ModelError::FalseDeclaration {
+                what: "the cost".into(),
+                declaration: "affine_in_covariance".into(),
+                evidence: format!(
+                    "its second derivative in {} and {} is {:e} at step {t} (probe point {probe})",
+                    cost_input_name::<NX>(a),
+                    cost_input_name::<NX>(b),
+                    hess[(a, b)]
+                ),
+            });
         }
     }
     Ok(())
+}
+
+/// The name of entry `i` of a cost's input `[x; P (packed); u]`:
+/// `x[i]`, `P[r,c]` or `u[i]`.
+fn cost_input_name<const NX: usize>(i: usize) -> String {
+    let m = sym_len(NX);
+    if i < NX {
+        format!("x[{i}]")
+    } else if i < NX + m {
+        let (r, c) = crate::sym::sym_entry(NX, i - NX);
+        format!("P[{r},{c}]")
+    } else {
+        format!("u[{}]", i - NX - m)
+    }
 }
 
 /// Probe point `k` of [`covariance_affine`]: `[x; P (packed); u]` with
@@ -480,17 +492,13 @@ fn affinity_probe<const NX: usize, const NU: usize>(k: usize) -> Vec<f64> {
     let m = sym_len(NX);
     let wave = |i: usize| (1.7 * i as f64 + 2.3 * k as f64 + 0.4).sin();
     let mut w: Vec<f64> = (0..NX + m + NU).map(|i| 1.5 * wave(i)).collect();
-    let mut p = nalgebra::DMatrix::<f64>::from_fn(NX, NX, |i, j| 0.1 * wave(NX + i * NX + j));
-    p = (&p + p.transpose()) * 0.5;
-    for i in 0..NX {
-        p[(i, i)] = 1.0 + 0.5 * (wave(3 * NX + i)).abs() + 0.1 * NX as f64;
-    }
-    let mut q = 0;
-    for j in 0..NX {
-        for i in j..NX {
-            w[NX + q] = p[(i, j)];
-            q += 1;
+    let p = SMatrix::<f64, NX, NX>::from_fn(|i, j| {
+        if i == j {
+            1.0 + 0.5 * wave(3 * NX + i).abs() + 0.1 * NX as f64
+        } else {
+            0.5 * (0.1 * wave(NX + i * NX + j) + 0.1 * wave(NX + j * NX + i))
         }
-    }
+    });
+    crate::sym::pack(&p, &mut w[NX..NX + m]);
     w
 }

@@ -312,10 +312,9 @@ where
         u: &SVector<D, NU>,
         y: &mut [D],
     ) {
-        let (x, u) = (*x, *u);
-        let mut c = self.p.cost.stage(self.t, &x, pm, &u);
+        let mut c = self.p.cost.stage(self.t, x, pm, u);
         if self.t == self.p.horizon {
-            c += self.p.cost.terminal(&x, pm);
+            c += self.p.cost.terminal(x, pm);
         }
         y[0] = c;
         let nk = self.p.keep_out.len();
@@ -327,7 +326,7 @@ where
             }
         }
         for i in 0..self.p.constraints.count() {
-            y[1 + nk + i] = self.p.constraints.eval(i, self.t, &x, &u);
+            y[1 + nk + i] = self.p.constraints.eval(i, self.t, x, u);
         }
     }
 }
