@@ -204,6 +204,7 @@ struct SolverSection {
     tol_dual: Option<S<f64>>,
     tol_compl: Option<S<f64>>,
     multistart: Option<S<bool>>,
+    second_order_correction: Option<S<bool>>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -1013,6 +1014,9 @@ where
         }
         if let Some(v) = &s.multistart {
             solver.multistart = *v.get_ref();
+        }
+        if let Some(v) = &s.second_order_correction {
+            solver.second_order_correction = *v.get_ref();
         }
     }
     let (mut runs, mut seed, mut replan_threshold) = (1000usize, 1u64, None);

@@ -614,10 +614,12 @@ fn large_noise_converges_from_a_retry_guess() {
 
 /// The open-loop round (corpus file g094: a point mass, two range-bearing
 /// landmarks and a position sensor, one zone): the default guess and the
-/// four detour and via guesses all end at the iteration limit with feedback
-/// trial steps (the point mass's trials crawl); the default guess with
-/// open-loop trial steps converges to a certified optimum (IPOPT from the
-/// same guess fails in its restoration phase, J = 0.1400205 where it stops).
+/// detour and via guesses all end without converging with feedback trial
+/// steps (at the iteration limit, two of them on a landmark where the
+/// bearing is undefined: the point mass's trials crawl); in the open-loop
+/// round the default guess converges to a certified optimum and another
+/// start to a worse one, and the best is kept (IPOPT from the same guess
+/// fails in its restoration phase, J = 0.1400205 where it stops).
 #[test]
 fn open_loop_round_converges_where_the_feedback_starts_crawl() {
     let text = include_str!("../benches/corpus/scenarios/g094-point-both-z1.toml");
@@ -626,9 +628,10 @@ fn open_loop_round_converges_where_the_feedback_starts_crawl() {
         panic!("a point scenario")
     };
     let plan = solve(&b.problem, &b.solver).unwrap();
-    // Measured: J = 0.1386118 in 52 iterations.
-    assert_certified(&b.problem, &plan, &b.solver, 0.1386118);
-    assert_eq!(plan.attempts, 6);
+    // Measured: J = 0.1238139 in 21 iterations, 12 starts (without the
+    // second-order correction: J = 0.1386118, 6 starts).
+    assert_certified(&b.problem, &plan, &b.solver, 0.1238139);
+    assert_eq!(plan.attempts, 12);
 }
 
 /// Counts `solve_observed`'s attempts and keeps each one's end.

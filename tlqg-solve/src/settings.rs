@@ -74,6 +74,15 @@ pub struct Settings {
     /// IPOPT's, 3 instead of 12 worse by more than 1%, at a median 1.9x the
     /// solve time, 1.23x in total; see docs/solver.md).
     pub multistart: bool,
+    /// Second-order correction: when a full step from a (nearly) feasible
+    /// iterate is rejected and its trial does not lower the constraint
+    /// violation (the curvature of a keep-out zone, or the rollout's
+    /// departure from the linearised dynamics at the goal ball), solve the
+    /// subproblem once more with its rows linearised at the trial, and
+    /// take that step if it passes the line search's test; otherwise
+    /// backtrack as without it. Default true (see docs/solver.md for what
+    /// it changes over the corpus).
+    pub second_order_correction: bool,
 }
 
 impl Default for Settings {
@@ -92,6 +101,7 @@ impl Default for Settings {
             trust_region_init: 0.25,
             verbose: false,
             multistart: false,
+            second_order_correction: true,
         }
     }
 }

@@ -481,3 +481,70 @@ fn a_false_covariance_affinity_claim_is_refused_at_build() {
         "{err}"
     );
 }
+
+/// The second-order correction's right-hand side at a trial point
+/// `z1 = z0 + d`: every inequality and cone row relinearised there and
+/// shifted back by the step, `b(z1) + A(z0) d` with `b(z1)` evaluated from
+/// scratch at `z1`; the dynamics, covariance, trust-region and slack rows
+/// keep `b(z0)`. The keep-out rows' correction is the zone's curvature, so
+/// it differs from the plain linearisation `b(z0)`.
+#[test]
+fn second_order_correction_relinearises_the_inequality_rows_at_the_trial() {
+    let p = problem(6);
+    let settings = Settings::default();
+    let (mut s, z0) = perturbed(&p, &settings);
+    let a = s.assemble_a();
+    let b0 = s.b.clone();
+    let mut r = noise(11);
+    let d: Vec<f64> = (0..s.lay.n_main).map(|_| 0.05 * r()).collect();
+    let z1: Vec<f64> = z0.iter().zip(&d).map(|(a, b)| a + b).collect();
+    let l = s.lay.clone();
+    let mut trial = s.it.clone();
+    for t in 1..=l.k {
+        trial.u[t - 1] = Vector2::from_column_slice(&z1[l.col_u(t)..l.col_u(t) + 2]);
+        trial.x[t] = Vector3::from_column_slice(&z1[l.col_x(t)..l.col_x(t) + 3]);
+    }
+    let bs = s.correction_rhs(&trial, &d, &a);
+    set_z(&mut s, &z1);
+    let b1 = s.b.clone();
+    let mut dfull = DMatrix::zeros(l.n, 1);
+    for (i, v) in d.iter().enumerate() {
+        dfull[i] = *v;
+    }
+    let ad = dense(&a) * dfull;
+    let mut relinearised = vec![false; l.rows];
+    for t in 1..=l.k {
+        relinearised[l.keep_row(t, 0)] = true;
+        relinearised[l.user_row(t, 0)] = true;
+        for idx in 0..l.bx.len() {
+            relinearised[l.bx_row(t, idx)] = true;
+        }
+        for i in 0..=2 {
+            relinearised[l.ctrl_row(t) + i] = true;
+        }
+    }
+    for i in 0..=3 {
+        relinearised[l.goal_row() + i] = true;
+    }
+    let mut curvature = 0.0f64;
+    for row in 0..l.rows {
+        if relinearised[row] {
+            let want = b1[row] + ad[row];
+            assert!(
+                (bs[row] - want).abs() <= 1e-12 * (1.0 + want.abs()),
+                "row {row}: {} against {want}",
+                bs[row]
+            );
+        } else {
+            assert_eq!(bs[row], b0[row], "row {row} keeps its right-hand side");
+        }
+    }
+    for t in 1..=l.k {
+        let row = l.keep_row(t, 0);
+        curvature = curvature.max((bs[row] - b0[row]).abs());
+    }
+    assert!(
+        curvature > 1e-6,
+        "the zone's curvature shows: {curvature:e}"
+    );
+}

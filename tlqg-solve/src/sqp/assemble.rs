@@ -3,7 +3,7 @@
 //! the subproblem assembled from the convexified blocks and solved.
 
 use super::augment::Aug;
-use super::state::Sqp;
+use super::state::{Iterate, Sqp};
 use crate::plan::Status;
 use crate::problem::StageConstraints;
 use crate::qp::{ConicBackend, ConicQp};
@@ -231,31 +231,10 @@ where
             for i in 0..l.ng {
                 self.b[l.user_row(t, i)] = -c.oval[1 + l.nk + i];
             }
-            for (idx, &(i, upper, bound)) in l.bx.iter().enumerate() {
-                self.b[l.bx_row(t, idx)] = if upper {
-                    bound - it.x[t][i]
-                } else {
-                    it.x[t][i] - bound
-                };
-            }
-            for (idx, &(i, upper, bound)) in l.bu.iter().enumerate() {
-                self.b[l.bu_row(t, idx)] = if upper {
-                    bound - it.u[t - 1][i]
-                } else {
-                    it.u[t - 1][i] - bound
-                };
-            }
             for i in 0..NU {
                 let delta = self.radius * self.control_scale[i];
                 self.b[l.tr_row(t, i)] = delta;
                 self.b[l.tr_row(t, i) + 1] = delta;
-            }
-            if l.has_ctrl {
-                let r = l.ctrl_row(t);
-                self.b[r] = self.prob.control_radius.unwrap_or(0.0);
-                for i in 0..NU {
-                    self.b[r + 1 + i] = it.u[t - 1][i];
-                }
             }
             // Gradient of the objective (in the restoration phase, of the
             // proximity term alone).
@@ -280,13 +259,103 @@ where
             self.q[col] = self.penalty;
         }
         self.gaps = gaps;
-        if let Some(g) = &self.prob.goal {
-            let r = l.goal_row();
-            self.b[r] = g.planned_radius();
-            for i in 0..NX {
-                self.b[r + 1 + i] = it.x[l.k][i] - g.center[i];
+        let mut b = std::mem::take(&mut self.b);
+        self.bound_rhs(&self.it, &mut b);
+        self.b = b;
+    }
+
+    /// The right-hand sides of the rows that are explicit in the iterate
+    /// `it` (the state and control boxes, the control balls, the goal
+    /// ball) into `b`.
+    pub(super) fn bound_rhs(&self, it: &Iterate<NX, NU>, b: &mut [f64]) {
+        let l = &self.lay;
+        for t in 1..=l.k {
+            for (idx, &(i, upper, bound)) in l.bx.iter().enumerate() {
+                b[l.bx_row(t, idx)] = if upper {
+                    bound - it.x[t][i]
+                } else {
+                    it.x[t][i] - bound
+                };
+            }
+            for (idx, &(i, upper, bound)) in l.bu.iter().enumerate() {
+                b[l.bu_row(t, idx)] = if upper {
+                    bound - it.u[t - 1][i]
+                } else {
+                    it.u[t - 1][i] - bound
+                };
+            }
+            if l.has_ctrl {
+                let r = l.ctrl_row(t);
+                b[r] = self.prob.control_radius.unwrap_or(0.0);
+                for i in 0..NU {
+                    b[r + 1 + i] = it.u[t - 1][i];
+                }
             }
         }
+        if let Some(g) = &self.prob.goal {
+            let r = l.goal_row();
+            b[r] = g.planned_radius();
+            for i in 0..NX {
+                b[r + 1 + i] = it.x[l.k][i] - g.center[i];
+            }
+        }
+    }
+
+    /// The right-hand side of the second-order correction after the trial
+    /// iterate `trial` of the step `d` (the main columns): every
+    /// inequality and cone row linearised at `trial` and shifted back by
+    /// the step, `b_row(trial) + (A d)_row`, so that the corrected
+    /// subproblem's step meets the constraints to second order where the
+    /// trial met them to first order only (the curvature of the keep-out
+    /// zones, and the rollout's departure from the linearised dynamics at
+    /// the goal ball). The dynamics, covariance, trust-region and slack
+    /// rows keep the subproblem's own right-hand side.
+    pub(crate) fn correction_rhs(
+        &self,
+        trial: &Iterate<NX, NU>,
+        d: &[f64],
+        a: &SparseColMat<usize, f64>,
+    ) -> Vec<f64> {
+        let l = &self.lay;
+        let mut ad = vec![0.0; self.b.len()];
+        for (col, &dc) in d.iter().enumerate().take(l.n_main) {
+            if dc == 0.0 {
+                continue;
+            }
+            let rows = a.symbolic().row_idx_of_col_raw(col);
+            let vals = a.val_of_col(col);
+            for (&r, &v) in rows.iter().zip(vals) {
+                ad[r] += v * dc;
+            }
+        }
+        let mut bs = self.b.clone();
+        self.bound_rhs(trial, &mut bs);
+        for t in 1..=l.k {
+            let (x, u) = (&trial.x[t], &trial.u[t - 1]);
+            if let Some((ix, iy)) = self.prob.position {
+                for (j, z) in self.prob.keep_out.iter().enumerate() {
+                    let dist = (x[ix] - z.center[0]).hypot(x[iy] - z.center[1]);
+                    bs[l.keep_row(t, j)] = -(z.planned_radius() - dist);
+                }
+            }
+            for i in 0..l.ng {
+                bs[l.user_row(t, i)] = -self.prob.constraints.eval(i, t, x, u);
+            }
+        }
+        let mut shifted = |r: usize| bs[r] += ad[r];
+        for t in 1..=l.k {
+            (0..l.nk).for_each(|j| shifted(l.keep_row(t, j)));
+            (0..l.ng).for_each(|i| shifted(l.user_row(t, i)));
+            (0..l.bx.len()).for_each(|idx| shifted(l.bx_row(t, idx)));
+            (0..l.bu.len()).for_each(|idx| shifted(l.bu_row(t, idx)));
+            if l.has_ctrl {
+                (0..=NU).for_each(|i| shifted(l.ctrl_row(t) + i));
+            }
+        }
+        if self.prob.goal.is_some() {
+            (0..=NX).for_each(|i| shifted(l.goal_row() + i));
+        }
+        bs
     }
 
     pub(crate) fn assemble_a(&mut self) -> SparseColMat<usize, f64> {
@@ -378,6 +447,7 @@ where
         };
         let sol = backend.solve(&qp);
         self.timings.subproblem += tq.elapsed().as_secs_f64();
+        self.last_qp = Some((p, qqp));
         Ok(sol)
     }
 }

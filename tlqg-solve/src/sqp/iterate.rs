@@ -5,6 +5,7 @@
 //! (stall, local infeasibility).
 
 use super::augment::Aug;
+use super::line_search::NEAR_FEASIBLE;
 use super::restoration::STATIONARY_WINDOW;
 use super::state::{Certified, Iterate, Measures, Sqp};
 use crate::observer::{IterationRecord, Observer};
@@ -85,6 +86,9 @@ pub(super) struct Search<const NX: usize, const NU: usize> {
     pub(super) accepted: Option<(Iterate<NX, NU>, Measures)>,
     pub(super) alpha: f64,
     pub(super) nonfinite: Option<(usize, String)>,
+    /// The rejected full step's trial, left for the second-order
+    /// correction (see [`Sqp::line_search`]).
+    pub(super) full: Option<Iterate<NX, NU>>,
 }
 
 impl<M, S, C, G, const NX: usize, const NU: usize> Sqp<'_, M, S, C, G, NX, NU>
@@ -176,7 +180,30 @@ where
             self.skip_aug = augs.iter().map(Aug::row).collect();
             return Err(self.next_iteration(pr, &rec, observer));
         }
-        let search = self.line_search(d, pred);
+        // (The correction only where the iterate is (nearly) feasible: there a
+        // full step's second-order violation is what the merit rejects.)
+        let correctable = self.set.second_order_correction
+            && self.meas.primal_inf <= NEAR_FEASIBLE * self.set.tol_primal;
+        let mut search = self.line_search(d, pred, 1.0, correctable);
+        let mut sol = sol;
+        if let Some(trial) = search.full.take() {
+            // The full step did not lower the violation: the second-order
+            // correction first, then the backtracking as without it.
+            match self.second_order_correction(&trial, &sol, &a, &augs, pred, backend) {
+                Some((corrected, it, ms)) => {
+                    sol = corrected;
+                    rec.step_norm = sol.x[..self.lay.n_main]
+                        .iter()
+                        .fold(0.0f64, |a, v| a.max(v.abs()));
+                    search.accepted = Some((it, ms));
+                    search.alpha = 1.0;
+                }
+                None => {
+                    let d = &sol.x[..self.lay.n_main];
+                    search = self.line_search(d, pred, 0.5, false);
+                }
+            }
+        }
         if let Some((step, what)) = &search.nonfinite {
             pr.last_nonfinite = Some((pr.iters, *step, what.clone()));
         }

@@ -1,10 +1,13 @@
 //! Globalisation: the l1 merit function and its penalty, the trial
 //! rollouts of the line search, and the trust region on the controls.
 
+use super::augment::Aug;
 use super::iterate::Search;
 use super::rollout::checked_covariance_step;
 use super::state::{Iterate, Measures, Sqp};
 use crate::problem::StageConstraints;
+use crate::qp::{ConicBackend, ConicQp, QpSolution, QpStatus};
+use faer::sparse::SparseColMat;
 use std::time::Instant;
 use tlqg_model::sym::pack;
 use tlqg_model::{Cost, Dynamics, Observation};
@@ -21,7 +24,7 @@ const PENALTY_EXCESS: f64 = 10.0;
 /// for the crawl test of `Sqp::reset_excess_penalty`: the second-order
 /// violation that the rollouts leave on curved constraints keeps an iterate
 /// just above the tolerance while it crawls.
-const NEAR_FEASIBLE: f64 = 100.0;
+pub(super) const NEAR_FEASIBLE: f64 = 100.0;
 
 /// The trust region never shrinks below this (in units of the control scale).
 const MIN_RADIUS: f64 = 1e-8;
@@ -151,29 +154,37 @@ where
         pred
     }
 
-    /// Backtracking from the full step `d` (halving from `alpha = 1` down
-    /// to `min_step`) until a trial rollout meets the Armijo condition on
-    /// the merit function with the predicted decrease `pred`.
-    pub(super) fn line_search(&mut self, d: &[f64], pred: f64) -> Search<NX, NU> {
+    /// Backtracking from the step length `alpha0` of the step `d` (halving
+    /// down to `min_step`) until a trial rollout meets the Armijo condition
+    /// on the merit function with the predicted decrease `pred`. With
+    /// `correctable`, a rejected full step whose violation is not below the
+    /// iterate's ends the search at once, its trial iterate in
+    /// [`Search::full`], for the second-order correction to try first.
+    pub(super) fn line_search(
+        &mut self,
+        d: &[f64],
+        pred: f64,
+        alpha0: f64,
+        correctable: bool,
+    ) -> Search<NX, NU> {
         let set = self.set;
         let tl = Instant::now();
-        let merit0 = self.meas.objective + self.penalty * self.meas.viol;
-        let mut alpha = 1.0;
+        let mut alpha = alpha0;
         let mut accepted = None;
         let mut nonfinite = None;
+        let mut full = None;
         while alpha >= set.min_step {
             let trial = self.trial(d, alpha);
             if let Err(e) = &trial {
                 nonfinite = Some(e.clone());
             }
             if let Ok((it, ms)) = trial {
-                let merit = ms.objective + self.penalty * ms.viol;
-                let tol = 1e-12 * merit0.abs().max(1.0);
-                if merit
-                    <= merit0 - set.armijo * alpha * pred.max(0.0)
-                        + if pred <= 0.0 { tol } else { 0.0 }
-                {
+                if self.acceptable(&ms, alpha, pred) {
                     accepted = Some((it, ms));
+                    break;
+                }
+                if correctable && alpha >= 1.0 && ms.viol >= self.meas.viol {
+                    full = Some(it);
                     break;
                 }
             }
@@ -184,7 +195,61 @@ where
             accepted,
             alpha,
             nonfinite,
+            full,
         }
+    }
+
+    /// Whether a trial with measures `ms` at step length `alpha` meets the
+    /// Armijo condition on the merit function with the predicted decrease
+    /// `pred`.
+    pub(super) fn acceptable(&self, ms: &Measures, alpha: f64, pred: f64) -> bool {
+        let merit0 = self.meas.objective + self.penalty * self.meas.viol;
+        let merit = ms.objective + self.penalty * ms.viol;
+        let tol = 1e-12 * merit0.abs().max(1.0);
+        merit
+            <= merit0 - self.set.armijo * alpha * pred.max(0.0)
+                + if pred <= 0.0 { tol } else { 0.0 }
+    }
+
+    /// The second-order correction after a rejected full step whose trial
+    /// iterate `trial` did not lower the violation: the subproblem of `sol`
+    /// solved again with its rows linearised at the trial (see
+    /// `Sqp::correction_rhs`), and that step's full trial, kept if it meets
+    /// the Armijo condition with the first step's predicted decrease
+    /// `pred`. Returns the corrected subproblem's solution (its duals
+    /// shifted back past the augmentation `augs`) and the accepted trial.
+    pub(super) fn second_order_correction(
+        &mut self,
+        trial: &Iterate<NX, NU>,
+        sol: &QpSolution,
+        a: &SparseColMat<usize, f64>,
+        augs: &[Aug],
+        pred: f64,
+        backend: &mut dyn ConicBackend,
+    ) -> Option<(QpSolution, Iterate<NX, NU>, Measures)> {
+        let n_main = self.lay.n_main;
+        let (p, q) = self.last_qp.take()?;
+        let b = self.correction_rhs(trial, &sol.x[..n_main], a);
+        let tq = Instant::now();
+        let mut corrected = backend.solve(&ConicQp {
+            p: p.as_ref(),
+            q: &q,
+            a: a.as_ref(),
+            b: &b,
+            cones: &self.lay.cones,
+        });
+        self.timings.subproblem += tq.elapsed().as_secs_f64();
+        self.last_qp = Some((p, q));
+        if !matches!(corrected.status, QpStatus::Solved | QpStatus::AlmostSolved) {
+            return None;
+        }
+        Self::unaugment_duals(&mut corrected.z, &corrected.x, augs);
+        let tl = Instant::now();
+        let out = self.trial(&corrected.x[..n_main], 1.0);
+        self.timings.line_search += tl.elapsed().as_secs_f64();
+        let (it, ms) = out.ok()?;
+        self.acceptable(&ms, 1.0, pred)
+            .then_some((corrected, it, ms))
     }
 
     /// The largest control step of `d` in units of the trust radius's

@@ -13,7 +13,7 @@ use crate::plan::{Multipliers, Timings};
 use crate::problem::{Problem, StageConstraints};
 use crate::settings::Settings;
 use crate::transcription::Layout;
-use faer::sparse::SymbolicSparseColMat;
+use faer::sparse::{SparseColMat, SymbolicSparseColMat};
 use nalgebra::{DMatrix, SMatrix, SVector};
 use std::time::Instant;
 use tlqg_ad::{HessianWorkspace, JacobianWorkspace};
@@ -161,6 +161,10 @@ pub(crate) struct Sqp<'a, M, S, C, G, const NX: usize, const NU: usize> {
     pub(crate) p_vals: Vec<f64>,
     pub(crate) q: Vec<f64>,
     pub(crate) b: Vec<f64>,
+    /// The latest subproblem's objective (`P`, and `q` with the
+    /// convexification's and augmentation's terms), for the second-order
+    /// correction.
+    pub(crate) last_qp: Option<(SparseColMat<usize, f64>, Vec<f64>)>,
     pub(crate) start: Instant,
     pub(crate) timings: Timings,
     pub(crate) history: Vec<IterationRecord>,
@@ -243,6 +247,7 @@ where
             p_vals: Vec::new(),
             q: vec![0.0; lay.n],
             b: vec![0.0; lay.rows],
+            last_qp: None,
             lay,
             start: Instant::now(),
             timings: Timings::default(),
