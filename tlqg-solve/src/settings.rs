@@ -70,9 +70,9 @@ pub struct Settings {
     /// only ([`solve_with`](crate::solve_with), and so replanning, solves
     /// from the one guess it is given). Default false (the guesses are
     /// then tried only when the default guess does not converge; on the
-    /// corpus multistart makes 221 instead of 211 of 232 plans as good as
-    /// IPOPT's, 3 instead of 12 worse by more than 1%, at a median 1.9x the
-    /// solve time, 1.23x in total; see docs/solver.md).
+    /// corpus multistart makes 223 instead of 212 of 232 plans as good as
+    /// IPOPT's, 2 instead of 10 worse by more than 1%, at a median about 2x
+    /// the solve time, 1.26x in total; see docs/solver.md).
     pub multistart: bool,
     /// Second-order correction: when a full step from a (nearly) feasible
     /// iterate is rejected and its trial does not lower the constraint
