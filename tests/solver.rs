@@ -634,6 +634,36 @@ fn open_loop_round_converges_where_the_feedback_starts_crawl() {
     assert_eq!(plan.attempts, 12);
 }
 
+/// The second-order correction (corpus file g045: a bicycle with a
+/// range-bearing and a position sensor, no zones, the goal ball active):
+/// without it, full steps near the optimum raise the goal ball's violation
+/// by the rollout's second-order departure from the linearised dynamics,
+/// the line search halves them and the trust region follows (95
+/// iterations); with it, the corrected steps are taken whole (33
+/// iterations), to the same certified optimum.
+#[test]
+fn second_order_correction_takes_the_steps_the_goal_ball_cut() {
+    let text = include_str!("../benches/corpus/scenarios/g045-bicycle-both-z0.toml");
+    let tlqg::scenario::Scenario::Bicycle(b) = tlqg::scenario::parse(text, "g045.toml").unwrap()
+    else {
+        panic!("a bicycle scenario")
+    };
+    assert!(b.solver.second_order_correction, "on by default");
+    let plan = solve(&b.problem, &b.solver).unwrap();
+    // Measured: J = 2.8684996 in 33 iterations.
+    assert_certified(&b.problem, &plan, &b.solver, 2.8684996);
+    assert_eq!(plan.attempts, 1);
+    assert!(plan.iterations <= 45, "{} iterations", plan.iterations);
+    let off = Settings {
+        second_order_correction: false,
+        ..b.solver.clone()
+    };
+    let slow = solve(&b.problem, &off).unwrap();
+    // Measured: the same optimum in 95 iterations.
+    assert_certified(&b.problem, &slow, &off, 2.8684996);
+    assert!(slow.iterations >= 70, "{} iterations", slow.iterations);
+}
+
 /// Counts `solve_observed`'s attempts and keeps each one's end.
 #[derive(Default)]
 struct Attempts {
