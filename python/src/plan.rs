@@ -678,8 +678,8 @@ pub fn scenario_arg(py: Python<'_>, obj: Option<&Bound<'_, PyAny>>) -> PyResult<
 /// Plans one scenario (default: the paper's) as `tlqg plan` does, and
 /// returns its Plan whatever the solver's status. Keyword arguments set
 /// the scenario's `[solver]` fields (`max_iter`, `max_time_s`,
-/// `tol_primal`, `tol_dual`, `tol_compl`, `multistart`), validated as in a
-/// file; `verbose=True` prints the iteration table on standard error.
+/// `tol_primal`, `tol_dual`, `tol_compl`, `multistart`,
+/// `second_order_correction`), validated as in a file; `verbose=True` prints the iteration table on standard error.
 #[pyfunction]
 #[pyo3(signature = (scenario = None, *, verbose = false, **settings))]
 pub fn plan(

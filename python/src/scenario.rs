@@ -67,7 +67,8 @@ impl PyScenario {
 
     /// This scenario with `[solver]` fields set from `settings` (keyword
     /// arguments: `max_iter`, `max_time_s`, `tol_primal`, `tol_dual`,
-    /// `tol_compl`, `multistart`), validated as in a file's `[solver]`.
+    /// `tol_compl`, `multistart`, `second_order_correction`), validated as
+    /// in a file's `[solver]`.
     pub fn with_settings(
         &self,
         py: Python<'_>,

@@ -111,6 +111,10 @@ def test_settings_reach_the_solver_and_a_failed_solve_returns_its_plan():
     # objective below 1.5 times the default plan's, another path class).
     assert m.converged and m.attempts == 3
     assert m.objective <= tlqg.plan().objective + 1e-9
+    # Paper-car's steps never need the second-order correction: the same
+    # plan without it.
+    s = tlqg.plan(second_order_correction=False)
+    assert s.converged and abs(s.objective - tlqg.plan().objective) <= 1e-12
 
 
 @pytest.mark.parametrize(
@@ -123,6 +127,7 @@ def test_settings_reach_the_solver_and_a_failed_solve_returns_its_plan():
         ({"tol_dual": float("inf")}, "solver.tol_dual", "not a finite number"),
         ({"tol_compl": "small"}, "solver.tol_compl", "invalid type"),
         ({"multistart": 1}, "solver.multistart", "invalid type"),
+        ({"second_order_correction": "yes"}, "solver.second_order_correction", "invalid type"),
         ({"max_iterations": 10}, "solver.max_iterations", "unknown field"),
         ({"max_iter": None}, "solver.max_iter", "None"),
     ],

@@ -160,6 +160,7 @@ def plan(
     tol_dual: float = ...,
     tol_compl: float = ...,
     multistart: bool = ...,
+    second_order_correction: bool = ...,
 ) -> Plan:
     """Plans one scenario (default paper-car); the keyword arguments set
     ``[solver]`` fields, validated as in a file (ScenarioError)."""
@@ -174,6 +175,7 @@ def plan_many(
     tol_dual: float = ...,
     tol_compl: float = ...,
     multistart: bool = ...,
+    second_order_correction: bool = ...,
 ) -> List[Plan]:
     """Plans in parallel on ``threads`` threads (default: one per core)
     with the GIL released; the same plans as :func:`plan`, in order."""
