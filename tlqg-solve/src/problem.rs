@@ -47,6 +47,13 @@ impl KeepOut {
     pub fn planned_radius(&self) -> f64 {
         self.radius + self.margin
     }
+
+    /// The keep-out row's value at the planned position `p`,
+    /// `g = rho + margin - |p - o|`: positive inside the planned radius
+    /// (the constraint is `g <= 0`).
+    pub fn value(&self, p: [f64; 2]) -> f64 {
+        self.planned_radius() - (p[0] - self.center[0]).hypot(p[1] - self.center[1])
+    }
 }
 
 /// Box bounds `lower <= v <= upper` (use infinities for open sides).

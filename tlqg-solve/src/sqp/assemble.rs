@@ -330,30 +330,29 @@ where
         }
         let mut bs = self.b.clone();
         self.bound_rhs(trial, &mut bs);
+        let mut shifted = |r: usize, value: f64| bs[r] = value + ad[r];
         for t in 1..=l.k {
             let (x, u) = (&trial.x[t], &trial.u[t - 1]);
             if let Some((ix, iy)) = self.prob.position {
                 for (j, z) in self.prob.keep_out.iter().enumerate() {
-                    let dist = (x[ix] - z.center[0]).hypot(x[iy] - z.center[1]);
-                    bs[l.keep_row(t, j)] = -(z.planned_radius() - dist);
+                    shifted(l.keep_row(t, j), -z.value([x[ix], x[iy]]));
                 }
             }
             for i in 0..l.ng {
-                bs[l.user_row(t, i)] = -self.prob.constraints.eval(i, t, x, u);
+                shifted(l.user_row(t, i), -self.prob.constraints.eval(i, t, x, u));
             }
         }
-        let mut shifted = |r: usize| bs[r] += ad[r];
+        // The rows `bound_rhs` wrote at the trial, shifted back by the step.
+        let mut shift = |r: usize| bs[r] += ad[r];
         for t in 1..=l.k {
-            (0..l.nk).for_each(|j| shifted(l.keep_row(t, j)));
-            (0..l.ng).for_each(|i| shifted(l.user_row(t, i)));
-            (0..l.bx.len()).for_each(|idx| shifted(l.bx_row(t, idx)));
-            (0..l.bu.len()).for_each(|idx| shifted(l.bu_row(t, idx)));
+            (0..l.bx.len()).for_each(|idx| shift(l.bx_row(t, idx)));
+            (0..l.bu.len()).for_each(|idx| shift(l.bu_row(t, idx)));
             if l.has_ctrl {
-                (0..=NU).for_each(|i| shifted(l.ctrl_row(t) + i));
+                (0..=NU).for_each(|i| shift(l.ctrl_row(t) + i));
             }
         }
         if self.prob.goal.is_some() {
-            (0..=NX).for_each(|i| shifted(l.goal_row() + i));
+            (0..=NX).for_each(|i| shift(l.goal_row() + i));
         }
         bs
     }

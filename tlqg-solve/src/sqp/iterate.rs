@@ -19,6 +19,11 @@ use tlqg_model::{Cost, Dynamics, Observation};
 /// Feasible iterations without progress before the solve reports a stall.
 const STALL_ITERATIONS: usize = 10;
 
+/// The largest magnitude of a step (the iteration table's `|d|`).
+fn step_norm(d: &[f64]) -> f64 {
+    d.iter().fold(0.0f64, |a, v| a.max(v.abs()))
+}
+
 /// Why an iteration ends before its last phase.
 pub(super) enum Exit {
     /// The next iteration starts at the same iterate (already evaluated).
@@ -164,7 +169,7 @@ where
         self.check_subproblem_multipliers(&sol, &a, pr, &mut rec, observer)?;
         let d = &sol.x[..self.lay.n_main];
         let slack: f64 = sol.x[self.lay.n_main..].iter().map(|s| s.max(0.0)).sum();
-        rec.step_norm = d.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+        rec.step_norm = step_norm(d);
         let pred = self.update_penalty(&sol.z, d, slack);
         if pred < -1e-12 * self.meas.objective.abs().max(1.0)
             && self.meas.primal_inf <= self.set.tol_primal
@@ -192,9 +197,7 @@ where
             match self.second_order_correction(&trial, &sol, &a, &augs, pred, backend) {
                 Some((corrected, it, ms)) => {
                     sol = corrected;
-                    rec.step_norm = sol.x[..self.lay.n_main]
-                        .iter()
-                        .fold(0.0f64, |a, v| a.max(v.abs()));
+                    rec.step_norm = step_norm(&sol.x[..self.lay.n_main]);
                     search.accepted = Some((it, ms));
                     search.alpha = 1.0;
                 }

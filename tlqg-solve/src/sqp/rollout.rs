@@ -86,11 +86,9 @@ where
             viol += r;
             worst = worst.max(r);
         }
-        for (jz, z) in prob.keep_out.iter().enumerate() {
-            let _ = jz;
+        for z in &prob.keep_out {
             let (ix, iy) = prob.position.expect("validated");
-            let d = (it.x[t][ix] - z.center[0]).hypot(it.x[t][iy] - z.center[1]);
-            let g = (z.planned_radius() - d).max(0.0);
+            let g = z.value([it.x[t][ix], it.x[t][iy]]).max(0.0);
             viol += g;
             worst = worst.max(g);
         }
