@@ -628,10 +628,42 @@ fn open_loop_round_converges_where_the_feedback_starts_crawl() {
         panic!("a point scenario")
     };
     let plan = solve(&b.problem, &b.solver).unwrap();
-    // Measured: J = 0.1238139 in 21 iterations, 12 starts (without the
-    // second-order correction: J = 0.1386118, 6 starts).
-    assert_certified(&b.problem, &plan, &b.solver, 0.1238139);
+    // Measured: J = 0.1386118 in 9 iterations, 12 starts (J = 0.1238139
+    // before the control balls' normal shift in the sweep, 0.1386118 in 6
+    // starts before the second-order correction too: the open-loop starts
+    // end in different basins).
+    assert_certified(&b.problem, &plan, &b.solver, 0.1386118);
     assert_eq!(plan.attempts, 12);
+}
+
+/// The control balls' normal shift in the convexification sweep (corpus
+/// file g101: a bicycle with a position sensor, no zones, the control ball
+/// active at eleven consecutive stages): the negative curvature the balls
+/// block no longer reaches the sweep's earlier stages through the
+/// cost-to-go, the shift `mu` falls to zero and the default guess
+/// converges to IPOPT's optimum (J = 10.6821800 from the same guess);
+/// before, `mu` stayed near 0.02 and every start ended at the iteration
+/// limit (J = 10.6839841).
+#[test]
+fn control_ball_normal_shift_lets_the_convexification_vanish() {
+    let text = include_str!("../benches/corpus/scenarios/g101-bicycle-pos-z0.toml");
+    let tlqg::scenario::Scenario::Bicycle(b) = tlqg::scenario::parse(text, "g101.toml").unwrap()
+    else {
+        panic!("a bicycle scenario")
+    };
+    let plan = solve(&b.problem, &b.solver).unwrap();
+    // Measured: J = 10.6821799 in 130 iterations.
+    assert_certified(&b.problem, &plan, &b.solver, 10.6821799);
+    assert_eq!(plan.attempts, 1);
+    assert!(plan.iterations <= 160, "{} iterations", plan.iterations);
+    // (Measured: 1.3e-5, 1.3e-6, 1e-8 over the last three iterations; about
+    // 0.02 at every iteration without the normal shift.)
+    let tail = &plan.history[plan.history.len() - 3..];
+    assert!(
+        tail.iter().all(|r| r.regularization <= 1e-4),
+        "{:?}",
+        tail.iter().map(|r| r.regularization).collect::<Vec<_>>()
+    );
 }
 
 /// The second-order correction (corpus file g045: a bicycle with a

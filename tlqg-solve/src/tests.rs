@@ -251,6 +251,22 @@ fn global_hessian(
 /// two steps that satisfy the linearised equalities.
 #[test]
 fn convexification_is_exact_on_the_linearised_dynamics() {
+    convexification_model_check(&[]);
+}
+
+/// With active control balls the sweep adds `sigma_t/2 (n_t^T du_t)^2`
+/// along their normals `n_t`, and nothing else: the convexified objective
+/// equals the exact one plus those terms (and the `mu` shift) up to a
+/// constant, with `sigma_t` at least the stage's scale.
+#[test]
+fn convexification_with_ball_normals_adds_only_the_normal_terms() {
+    let c = std::f64::consts::FRAC_1_SQRT_2;
+    convexification_model_check(&[(2, [1.0, 0.0]), (5, [c, -c]), (8, [0.6, 0.8])]);
+}
+
+/// The model check of the two tests above, with unit normals
+/// `(stage, n)` given to the sweep as active control balls.
+fn convexification_model_check(normals: &[(usize, [f64; 2])]) {
     let p = problem(8);
     let settings = Settings::default();
     let (mut s, _) = perturbed(&p, &settings);
@@ -267,9 +283,23 @@ fn convexification_is_exact_on_the_linearised_dynamics() {
     let mut mu = 0.0;
     let mut sweep = Sweep::default();
     s.prepare_sweep(&windows, &mut sweep);
+    if !normals.is_empty() {
+        sweep.normals = vec![0.0; 2 * l.k];
+        for &(t, n) in normals {
+            sweep.normals[2 * (t - 1)..2 * t].copy_from_slice(&n);
+        }
+    }
     while !s.convexify(mu, &mut qcorr, &mut gains, &mut sweep) {
         mu = (mu * 10.0f64).max(1e-6);
     }
+    for t in 1..=l.k {
+        let sigma = sweep.normal_shifts[t - 1];
+        match normals.iter().any(|&(tn, _)| tn == t) {
+            true => assert!(sigma >= 1.0, "stage {t}: sigma {sigma}"),
+            false => assert_eq!(sigma, 0.0, "stage {t}"),
+        }
+    }
+    let shifts = sweep.normal_shifts.clone();
     let blocks = sweep.blocks;
     // The shift mu adds mu/2 |du|^2 to the exact model.
     let ad = dense(&a);
@@ -304,7 +334,14 @@ fn convexification_is_exact_on_the_linearised_dynamics() {
                 * mu
                 * (1..=l.k)
                     .map(|t| d[l.col_u(t)].powi(2) + d[l.col_u(t) + 1].powi(2))
-                    .sum::<f64>();
+                    .sum::<f64>()
+            + normals
+                .iter()
+                .map(|&(t, n)| {
+                    let nd = n[0] * d[l.col_u(t)] + n[1] * d[l.col_u(t) + 1];
+                    0.5 * shifts[t - 1] * nd * nd
+                })
+                .sum::<f64>();
         let mut hb = DMatrix::zeros(l.n_main, l.n_main);
         let ns = 3 + sym_len(3);
         for t in 1..=l.k {

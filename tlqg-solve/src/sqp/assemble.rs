@@ -402,6 +402,7 @@ where
         let mut qcorr = vec![0.0; self.lay.n];
         let mut sweep = std::mem::take(&mut self.sweep);
         self.prepare_sweep(&windows, &mut sweep);
+        self.set_ball_normals(augs, &mut sweep);
         loop {
             let mut gains = std::mem::take(&mut self.gains);
             let ok = self.convexify(self.mu, &mut qcorr, &mut gains, &mut sweep);

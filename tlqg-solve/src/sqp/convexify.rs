@@ -3,6 +3,7 @@
 //! Lagrangian Hessian into positive semidefinite blocks (with the shift
 //! `mu` on the controls where needed) and feedback gains.
 
+use super::augment::Aug;
 use super::state::Sqp;
 use crate::problem::StageConstraints;
 use nalgebra::{Cholesky, Const, DMatrix, SMatrix, SVector};
@@ -24,6 +25,13 @@ pub(crate) struct Sweep {
     pub(super) prep: SweepStages,
     /// The per-stage work buffers.
     pub(super) work: SweepWork,
+    /// Per stage (`NU` entries each), the unit outward normal of its
+    /// control ball where the ball is active (see
+    /// [`Sqp::set_ball_normals`]), zero elsewhere; empty: none.
+    pub(crate) normals: Vec<f64>,
+    /// Per stage, the shift `sigma` the last sweep added along that
+    /// normal (zero without one).
+    pub(crate) normal_shifts: Vec<f64>,
 }
 
 /// The stages' `mu`-independent parts of the sweep, stage after stage,
@@ -68,6 +76,8 @@ impl Sweep {
             return;
         }
         *self = Self {
+            normals: Vec::new(),
+            normal_shifts: vec![0.0; k],
             blocks: vec![DMatrix::zeros(nz, nz); k],
             v: vec![0.0; ns * ns],
             prep: SweepStages {
@@ -125,6 +135,30 @@ where
         }
     }
 
+    /// The unit normals `u_{t-1} / |u_{t-1}|` of the active control balls
+    /// among `augs` into `sweep` (see [`Sweep::normals`]): along them the
+    /// subproblem's cone, not curvature, bounds the step, and the sweep
+    /// stiffens the reduced control Hessian there alone (see
+    /// [`Sqp::convexify`]).
+    pub(crate) fn set_ball_normals(&self, augs: &[Aug], sweep: &mut Sweep) {
+        let l = &self.lay;
+        sweep.normals.clear();
+        sweep.normals.resize(l.k * NU, 0.0);
+        for aug in augs {
+            if let Aug::Ball { row, t, v, .. } = aug
+                && l.has_ctrl
+                && *row == l.ctrl_row(*t)
+            {
+                let norm = v.iter().map(|e| e.2 * e.2).sum::<f64>().sqrt();
+                if norm > 0.0 {
+                    for (i, e) in v.iter().enumerate() {
+                        sweep.normals[(t - 1) * NU + i] = e.2 / norm;
+                    }
+                }
+            }
+        }
+    }
+
     /// Structure-preserving convexification (a backward Riccati sweep in the
     /// augmented state `s = (x, P)`), on the stages [`Sqp::prepare_sweep`]
     /// left in `sweep`: returns, per stage, a positive semidefinite
@@ -153,18 +187,26 @@ where
             mut v,
             prep,
             work: mut ws,
+            normals,
+            mut normal_shifts,
         } = std::mem::take(sweep_out);
+        normal_shifts.resize(l.k, 0.0);
         v.fill(0.0);
         qcorr.fill(0.0);
         let mut ok = true;
         for t in (1..=l.k).rev() {
             stage_quadratic::<NX, NU>(&prep, t, &v, &mut ws, blocked(ns));
-            let Some((quu, chol)) =
-                reduced_control_hessian::<NU>(&ws.q, ns, mu, &self.shift_weight)
+            let normal = normals
+                .get((t - 1) * NU..t * NU)
+                .map(|n| SVector::<f64, NU>::from_column_slice(n))
+                .filter(|n| n.norm_squared() > 0.0);
+            let Some((quu, chol, sigma)) =
+                reduced_control_hessian::<NU>(&ws.q, ns, mu, &self.shift_weight, normal)
             else {
                 ok = false;
                 break;
             };
+            normal_shifts[t - 1] = sigma;
             stage_gains_and_block::<NX, NU>(
                 &ws.q,
                 &quu,
@@ -193,6 +235,8 @@ where
             v,
             prep,
             work: ws,
+            normals,
+            normal_shifts,
         };
         ok
     }
@@ -357,27 +401,96 @@ fn stage_quadratic<const NX: usize, const NU: usize>(
 }
 
 /// The reduced Hessian in the controls, `Q_uu + mu diag(sw)` of the stage's `q`
-/// (`ns` augmented states, then the controls), and its Cholesky factor,
-/// if it is safely positive definite: finite, and its smallest eigenvalue
-/// above a margin (`Q_uu - margin I` has a Cholesky factor too).
+/// (`ns` augmented states, then the controls), plus `sigma n n^T` where the
+/// stage's control ball is active with unit normal `n`, and its Cholesky
+/// factor, if it is safely positive definite: finite, and its smallest
+/// eigenvalue above a margin (`Q_uu - margin I` has a Cholesky factor too).
+/// Returns `sigma` too (zero without a normal).
+///
+/// `sigma` is the block's own scale, `1 + max |Q_uu + mu diag(sw)|`, or
+/// more where the tangent block is positive definite but the whole is not
+/// (then twice the least that makes it so). The term `sigma/2 (n^T du)^2`
+/// it adds to the subproblem's objective is of fourth order in the step
+/// while the ball stays active (on the sphere `n^T du = -|du|^2 / (2 r)`
+/// to leading order), so it does not slow the local convergence the way
+/// `mu` does; without it, the negative curvature the ball blocks travels
+/// back through the cost-to-go to stages without an active constraint and
+/// holds `mu` away from zero (corpus case g101, a bicycle with its control
+/// ball active at eleven consecutive stages: the iteration limit without
+/// it, converged in 130 iterations with it).
 #[inline(always)]
 fn reduced_control_hessian<const NU: usize>(
     q: &[f64],
     ns: usize,
     mu: f64,
     sw: &[f64; NU],
-) -> Option<(SMatrix<f64, NU, NU>, Cholesky<f64, Const<NU>>)> {
+    normal: Option<SVector<f64, NU>>,
+) -> Option<(SMatrix<f64, NU, NU>, Cholesky<f64, Const<NU>>, f64)> {
     let nz = ns + NU;
-    let quu = SMatrix::<f64, NU, NU>::from_fn(|i, j| {
+    let mut quu = SMatrix::<f64, NU, NU>::from_fn(|i, j| {
         q[ns + i + (ns + j) * nz] + if i == j { mu * sw[i] } else { 0.0 }
     });
     if !quu.iter().all(|v| v.is_finite()) {
         return None;
     }
     let margin = 1e-8 * quu.amax().max(1e-8);
-    (quu - SMatrix::<f64, NU, NU>::identity() * margin).cholesky()?;
+    let safe = |m: &SMatrix<f64, NU, NU>| {
+        (m - SMatrix::<f64, NU, NU>::identity() * margin)
+            .cholesky()
+            .is_some()
+    };
+    let mut sigma = 0.0;
+    if let Some(n) = normal {
+        let nn = n * n.transpose();
+        let base = quu;
+        sigma = 1.0 + base.amax();
+        quu = base + nn * sigma;
+        if !safe(&quu) {
+            sigma = sigma.max(normal_shift(&base, &n, margin)?);
+            quu = base + nn * sigma;
+        }
+    }
+    if !safe(&quu) {
+        return None;
+    }
     let chol = quu.cholesky()?;
-    Some((quu, chol))
+    Some((quu, chol, sigma))
+}
+
+/// The shift `sigma` along the unit vector `n` that makes `q + sigma n n^T`
+/// safely positive definite, if `q` is so on the hyperplane `n^T du = 0`:
+/// twice the least (the Schur complement of that tangent block, from a
+/// Householder basis whose first vector is `n`), plus twice the margin.
+fn normal_shift<const NU: usize>(
+    q: &SMatrix<f64, NU, NU>,
+    n: &SVector<f64, NU>,
+    margin: f64,
+) -> Option<f64> {
+    // H = I - 2 w w^T / |w|^2 with w = n - e_0 (H = I where n = e_0):
+    // H n = e_0, and H's other columns span the tangent space.
+    let mut w = *n;
+    w[0] -= 1.0;
+    let w2 = w.norm_squared();
+    let h = if w2 > 1e-30 {
+        SMatrix::<f64, NU, NU>::identity() - w * w.transpose() * (2.0 / w2)
+    } else {
+        SMatrix::<f64, NU, NU>::identity()
+    };
+    let b = h * q * h;
+    // The tangent block b[1.., 1..] less the margin, bordered by a unit
+    // first row and column, so that one Cholesky factor tests and solves it.
+    let mut a = b - SMatrix::<f64, NU, NU>::identity() * margin;
+    for k in 0..NU {
+        a[(0, k)] = 0.0;
+        a[(k, 0)] = 0.0;
+    }
+    a[(0, 0)] = 1.0;
+    let tangent = a.cholesky()?;
+    let mut coupling = b.column(0).into_owned();
+    coupling[0] = 0.0;
+    let least = coupling.dot(&tangent.solve(&coupling)) - b[(0, 0)];
+    let sigma = 2.0 * least.max(0.0) + 2.0 * margin;
+    sigma.is_finite().then_some(sigma)
 }
 
 /// The stage's feedback gains `K = Quu^-1 Qus` into `kg`, its positive
