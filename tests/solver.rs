@@ -594,22 +594,18 @@ fn converges_across_noise_scales() {
     }
 }
 
-/// At four times the paper's noise (K = 30) the default guess does not
-/// converge; a retry from the detour and via guesses does, to a certified
-/// optimum.
+/// At four times the paper's noise (K = 30) the default guess converges to
+/// the certified optimum that only a retry from the detour and via guesses
+/// reached before the control balls' normal shift in the sweep (five
+/// attempts then; before the relinearised tracker the guesses did not
+/// converge either and the open-loop round ended at J = 17.3162640).
 #[test]
-fn large_noise_converges_from_a_retry_guess() {
+fn large_noise_converges_from_the_default_guess() {
     let problem = paper_car::problem(4.0, 30).unwrap();
     let set = Settings::default();
     let plan = solve(&problem, &set).unwrap();
-    // Measured: J = 14.6708714 in 128 iterations (before the relinearised
-    // tracker the guesses did not converge and the open-loop round ended at
-    // J = 17.3162640).
     assert_certified(&problem, &plan, &set, 14.6708714);
-    // The default guess, then the two detours and the two via guesses of
-    // paper-car's landmarks with feedback trial steps; the round keeps its
-    // best converged plan, so no open-loop round.
-    assert_eq!(plan.attempts, 5);
+    assert_eq!(plan.attempts, 1);
 }
 
 /// The open-loop round (corpus file g094: a point mass, two range-bearing

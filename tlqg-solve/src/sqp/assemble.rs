@@ -403,9 +403,19 @@ where
         let mut sweep = std::mem::take(&mut self.sweep);
         self.prepare_sweep(&windows, &mut sweep);
         self.set_ball_normals(augs, &mut sweep);
+        let has_normals = sweep.normals.iter().any(|v| *v != 0.0);
         loop {
             let mut gains = std::mem::take(&mut self.gains);
-            let ok = self.convexify(self.mu, &mut qcorr, &mut gains, &mut sweep);
+            // The balls' normal shifts only where the sweep needs more
+            // than this `mu` without them (they slow the steps that leave
+            // a ball: on the nx sweep's point masses, whose balls the
+            // sweep never needs, 11 instead of 7 iterations at nx = 12).
+            sweep.use_normals = false;
+            let mut ok = self.convexify(self.mu, &mut qcorr, &mut gains, &mut sweep);
+            if !ok && has_normals {
+                sweep.use_normals = true;
+                ok = self.convexify(self.mu, &mut qcorr, &mut gains, &mut sweep);
+            }
             self.gains = gains;
             if ok {
                 break;

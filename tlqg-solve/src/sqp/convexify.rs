@@ -29,6 +29,9 @@ pub(crate) struct Sweep {
     /// control ball where the ball is active (see
     /// [`Sqp::set_ball_normals`]), zero elsewhere; empty: none.
     pub(crate) normals: Vec<f64>,
+    /// Whether [`Sqp::convexify`] uses `normals` (the subproblem first
+    /// sweeps without them, see `Sqp::subproblem`).
+    pub(crate) use_normals: bool,
     /// Per stage, the shift `sigma` the last sweep added along that
     /// normal (zero without one).
     pub(crate) normal_shifts: Vec<f64>,
@@ -77,6 +80,7 @@ impl Sweep {
         }
         *self = Self {
             normals: Vec::new(),
+            use_normals: true,
             normal_shifts: vec![0.0; k],
             blocks: vec![DMatrix::zeros(nz, nz); k],
             v: vec![0.0; ns * ns],
@@ -188,6 +192,7 @@ where
             prep,
             work: mut ws,
             normals,
+            use_normals,
             mut normal_shifts,
         } = std::mem::take(sweep_out);
         normal_shifts.resize(l.k, 0.0);
@@ -198,6 +203,7 @@ where
             stage_quadratic::<NX, NU>(&prep, t, &v, &mut ws, blocked(ns));
             let normal = normals
                 .get((t - 1) * NU..t * NU)
+                .filter(|_| use_normals)
                 .map(|n| SVector::<f64, NU>::from_column_slice(n))
                 .filter(|n| n.norm_squared() > 0.0);
             let Some((quu, chol, sigma)) =
@@ -236,6 +242,7 @@ where
             prep,
             work: ws,
             normals,
+            use_normals,
             normal_shifts,
         };
         ok
