@@ -204,7 +204,7 @@ where
             let normal = normals
                 .get((t - 1) * NU..t * NU)
                 .filter(|_| use_normals)
-                .map(|n| SVector::<f64, NU>::from_column_slice(n))
+                .map(SVector::<f64, NU>::from_column_slice)
                 .filter(|n| n.norm_squared() > 0.0);
             let Some((quu, chol, sigma)) =
                 reduced_control_hessian::<NU>(&ws.q, ns, mu, &self.shift_weight, normal)
