@@ -648,7 +648,7 @@ fn control_ball_normal_shift_lets_the_convexification_vanish() {
         panic!("a bicycle scenario")
     };
     let plan = solve(&b.problem, &b.solver).unwrap();
-    // Measured: J = 10.6821799 in 130 iterations.
+    // Measured: J = 10.6821799 in 152 iterations.
     assert_certified(&b.problem, &plan, &b.solver, 10.6821799);
     assert_eq!(plan.attempts, 1);
     assert!(plan.iterations <= 160, "{} iterations", plan.iterations);

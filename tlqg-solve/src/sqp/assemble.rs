@@ -402,8 +402,7 @@ where
         let mut qcorr = vec![0.0; self.lay.n];
         let mut sweep = std::mem::take(&mut self.sweep);
         self.prepare_sweep(&windows, &mut sweep);
-        self.set_ball_normals(augs, &mut sweep);
-        let has_normals = sweep.normals.iter().any(|v| *v != 0.0);
+        let has_normals = self.set_ball_normals(augs, &mut sweep);
         loop {
             let mut gains = std::mem::take(&mut self.gains);
             // The balls' normal shifts only where the sweep needs more

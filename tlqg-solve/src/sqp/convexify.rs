@@ -143,11 +143,12 @@ where
     /// among `augs` into `sweep` (see [`Sweep::normals`]): along them the
     /// subproblem's cone, not curvature, bounds the step, and the sweep
     /// stiffens the reduced control Hessian there alone (see
-    /// [`Sqp::convexify`]).
-    pub(crate) fn set_ball_normals(&self, augs: &[Aug], sweep: &mut Sweep) {
+    /// [`Sqp::convexify`]). Returns whether there is any.
+    pub(crate) fn set_ball_normals(&self, augs: &[Aug], sweep: &mut Sweep) -> bool {
         let l = &self.lay;
         sweep.normals.clear();
         sweep.normals.resize(l.k * NU, 0.0);
+        let mut any = false;
         for aug in augs {
             if let Aug::Ball { row, t, v, .. } = aug
                 && l.has_ctrl
@@ -155,12 +156,14 @@ where
             {
                 let norm = v.iter().map(|e| e.2 * e.2).sum::<f64>().sqrt();
                 if norm > 0.0 {
+                    any = true;
                     for (i, e) in v.iter().enumerate() {
                         sweep.normals[(t - 1) * NU + i] = e.2 / norm;
                     }
                 }
             }
         }
+        any
     }
 
     /// Structure-preserving convexification (a backward Riccati sweep in the
@@ -424,7 +427,7 @@ fn stage_quadratic<const NX: usize, const NU: usize>(
 /// back through the cost-to-go to stages without an active constraint and
 /// holds `mu` away from zero (corpus case g101, a bicycle with its control
 /// ball active at eleven consecutive stages: the iteration limit without
-/// it, converged in 130 iterations with it).
+/// it, converged in 152 iterations with it).
 #[inline(always)]
 fn reduced_control_hessian<const NU: usize>(
     q: &[f64],
@@ -455,9 +458,11 @@ fn reduced_control_hessian<const NU: usize>(
         if !safe(&quu) {
             sigma = sigma.max(normal_shift(&base, &n, margin)?);
             quu = base + nn * sigma;
+            if !safe(&quu) {
+                return None;
+            }
         }
-    }
-    if !safe(&quu) {
+    } else if !safe(&quu) {
         return None;
     }
     let chol = quu.cholesky()?;
