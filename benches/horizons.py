@@ -3,7 +3,9 @@
 
 Runs `cargo bench --bench sweep -- --isolate --repeat R K...` and prints,
 per K: iterations, objective, solve time, time per iteration and per
-iteration and stage, and the process's peak resident memory. With
+iteration and stage, the interior point's iterations and the subproblem
+time per interior-point iteration and stage, and the process's peak
+resident memory. With
 --markdown FILE the table replaces the `horizons` section of FILE.
 
 Usage: python3 benches/horizons.py [--repeat 1] [--markdown docs/benchmarks.md] [K ...]
@@ -35,22 +37,30 @@ def main():
         cwd=ROOT, check=True, capture_output=True, text=True).stdout
     rows = [json.loads(l) for l in out.splitlines() if l.startswith("{")]
     lines = ["| K | status | iterations | J | solve (s) | per iteration (ms) "
-             "| per iteration and stage (us) | peak memory (MB) |",
-             "|---:|---|---:|---:|---:|---:|---:|---:|"]
+             "| per iteration and stage (us) | interior-point iterations "
+             "| subproblem per interior-point iteration and stage (us) | peak memory (MB) |",
+             "|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in rows:
         k, per = r["K"], r["time_per_iteration_s"]
         mem = r.get("peak_rss_kb")
+        ipm = r.get("ipm_iterations")
+        sub = f"{1e6 * r['subproblem_s'] / ipm / k:.2f}" if ipm else "-"
         lines.append(
             f"| {k} | {r['status']} | {r['iterations']} | {r['objective']:.7f} | {r['solve_time_s']:.3f} "
-            f"| {1e3 * per:.2f} | {1e6 * per / k:.1f} | {mem / 1024:.1f} |" if mem else
+            f"| {1e3 * per:.2f} | {1e6 * per / k:.1f} | {ipm if ipm else '-'} | {sub} "
+            f"| {mem / 1024:.1f} |" if mem else
             f"| {k} | {r['status']} | {r['iterations']} | {r['objective']:.7f} | {r['solve_time_s']:.3f} "
-            f"| {1e3 * per:.2f} | {1e6 * per / k:.1f} | - |")
+            f"| {1e3 * per:.2f} | {1e6 * per / k:.1f} | {ipm if ipm else '-'} | {sub} | - |")
     print("\n".join(lines))
     if args.markdown:
         write_section(args.markdown, "horizons", "\n".join([
             header(command), "",
             f"Paper-car with dt = 4 / K, each K in its own process (the peak memory is that K's "
-            f"alone), best of {args.repeat}.", ""] + lines))
+            f"alone), best of {args.repeat}. The interior-point iterations are those of every "
+            f"subproblem of the solve (one factorisation each, the active-set step's Newton steps "
+            f"included); the subproblem time (the interior point's and the active-set step's, "
+            f"the KKT factorisations and solves with their residuals) per interior-point iteration "
+            f"and stage measures whether the KKT solve stays linear in K.", ""] + lines))
 
 
 if __name__ == "__main__":

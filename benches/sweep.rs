@@ -1,8 +1,9 @@
 //! Solves paper-car at each K given on the command line (default the K
 //! sweep 20 40 80 160 320, dt = 4 / K) and prints one JSON line per K:
 //! iterations, objective, the best wall time over `--repeat N` solves
-//! (default 5), time per iteration and the process's peak resident memory
-//! (Linux `VmHWM`). Used by `benches/peers/compare.py`.
+//! (default 5), time per iteration, the interior point's iterations over
+//! the solve and the process's peak resident memory (Linux `VmHWM`). Used
+//! by `benches/peers/compare.py`.
 //!
 //! `cargo bench --bench sweep -- [--repeat N] [--isolate] [--backend ipm|clarabel] [K ...]`
 //!
@@ -66,18 +67,30 @@ fn main() {
     };
     for k in ks {
         let problem = paper_car::problem(1.0, k).expect("valid paper-car");
-        let mut best = None::<tlqg::solve::Plan<3, 2>>;
+        let mut best = None::<(tlqg::solve::Plan<3, 2>, Option<u64>)>;
         for _ in 0..repeat {
-            let plan =
-                solve_observed(&problem, &settings, &mut (), fresh().as_mut()).expect("solve runs");
+            // The interior point's iterations (one factorisation each; the
+            // active-set step's Newton steps included), when it is the
+            // backend.
+            let (plan, ipm_iterations) = if backend == "ipm" {
+                let mut ipm = IpmBackend::default();
+                let plan = solve_observed(&problem, &settings, &mut (), &mut ipm);
+                (plan, Some(ipm.iterations))
+            } else {
+                (
+                    solve_observed(&problem, &settings, &mut (), fresh().as_mut()),
+                    None,
+                )
+            };
+            let plan = plan.expect("solve runs");
             if best
                 .as_ref()
-                .is_none_or(|b| plan.timings.total < b.timings.total)
+                .is_none_or(|b| plan.timings.total < b.0.timings.total)
             {
-                best = Some(plan);
+                best = Some((plan, ipm_iterations));
             }
         }
-        let p = best.expect("at least one solve");
+        let (p, ipm_iterations) = best.expect("at least one solve");
         let line = serde_json::json!({
             "solver": "tlqg",
             "backend": backend,
@@ -94,6 +107,7 @@ fn main() {
                 / p.iterations.max(1) as f64,
             "evaluation_s": p.timings.evaluation,
             "subproblem_s": p.timings.subproblem,
+            "ipm_iterations": ipm_iterations,
             "peak_rss_kb": peak_rss_kb(),
         });
         println!("{line}");
