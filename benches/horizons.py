@@ -56,11 +56,12 @@ def main():
         write_section(args.markdown, "horizons", "\n".join([
             header(command), "",
             f"Paper-car with dt = 4 / K, each K in its own process (the peak memory is that K's "
-            f"alone), best of {args.repeat}. The interior-point iterations are those of every "
-            f"subproblem of the solve (one factorisation each, the active-set step's Newton steps "
-            f"included); the subproblem time (the interior point's and the active-set step's, "
-            f"the KKT factorisations and solves with their residuals) per interior-point iteration "
-            f"and stage measures whether the KKT solve stays linear in K.", ""] + lines))
+            f"alone), best of {args.repeat}. The interior-point iterations are those that solved "
+            f"the solve's subproblems (one factorisation each; the active-set step's Newton steps "
+            f"where it solved one, not those of its failed attempts); the subproblem time (all of "
+            f"the interior point's and the active-set step's work, failed attempts included) per "
+            f"interior-point iteration and stage bounds the KKT solve's cost per factorisation and "
+            f"stage from above.", ""] + lines))
 
 
 if __name__ == "__main__":

@@ -70,8 +70,8 @@ fn main() {
         let mut best = None::<(tlqg::solve::Plan<3, 2>, Option<u64>)>;
         for _ in 0..repeat {
             // The interior point's iterations (one factorisation each; the
-            // active-set step's Newton steps included), when it is the
-            // backend.
+            // active-set step's Newton steps where it solved a subproblem,
+            // not those of its failed attempts), when it is the backend.
             let (plan, ipm_iterations) = if backend == "ipm" {
                 let mut ipm = IpmBackend::default();
                 let plan = solve_observed(&problem, &settings, &mut (), &mut ipm);
