@@ -42,15 +42,12 @@ def main():
              "|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in rows:
         k, per = r["K"], r["time_per_iteration_s"]
-        mem = r.get("peak_rss_kb")
-        ipm = r.get("ipm_iterations")
+        mem, ipm = r.get("peak_rss_kb"), r.get("ipm_iterations")
         sub = f"{1e6 * r['subproblem_s'] / ipm / k:.2f}" if ipm else "-"
+        mem_mb = f"{mem / 1024:.1f}" if mem else "-"
         lines.append(
             f"| {k} | {r['status']} | {r['iterations']} | {r['objective']:.7f} | {r['solve_time_s']:.3f} "
-            f"| {1e3 * per:.2f} | {1e6 * per / k:.1f} | {ipm if ipm else '-'} | {sub} "
-            f"| {mem / 1024:.1f} |" if mem else
-            f"| {k} | {r['status']} | {r['iterations']} | {r['objective']:.7f} | {r['solve_time_s']:.3f} "
-            f"| {1e3 * per:.2f} | {1e6 * per / k:.1f} | {ipm if ipm else '-'} | {sub} | - |")
+            f"| {1e3 * per:.2f} | {1e6 * per / k:.1f} | {ipm or '-'} | {sub} | {mem_mb} |")
     print("\n".join(lines))
     if args.markdown:
         write_section(args.markdown, "horizons", "\n".join([

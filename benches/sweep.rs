@@ -14,7 +14,7 @@
 //! peak memory is that K's alone (the long-horizon table of the README:
 //! `cargo bench --bench sweep -- --isolate --repeat 1 250 500 1000 2000`).
 use tlqg::paper_car;
-use tlqg::solve::{ClarabelBackend, ConicBackend, IpmBackend, Settings, solve_observed};
+use tlqg::solve::{ClarabelBackend, IpmBackend, Settings, solve_observed};
 
 fn main() {
     let mut repeat = 5usize;
@@ -56,31 +56,31 @@ fn main() {
         max_time: std::time::Duration::from_secs(3600),
         ..Settings::default()
     };
-    // A fresh backend per solve, as `solve` makes one (no warm start carried
-    // from one solve to the next).
-    let fresh = || -> Box<dyn ConicBackend> {
-        match backend.as_str() {
-            "ipm" => Box::new(IpmBackend::default()),
-            "clarabel" => Box::new(ClarabelBackend::default()),
-            other => panic!("unknown backend {other:?} (ipm or clarabel)"),
-        }
-    };
     for k in ks {
         let problem = paper_car::problem(1.0, k).expect("valid paper-car");
         let mut best = None::<(tlqg::solve::Plan<3, 2>, Option<u64>)>;
         for _ in 0..repeat {
-            // The interior point's iterations (one factorisation each; the
-            // active-set step's Newton steps where it solved a subproblem,
-            // not those of its failed attempts), when it is the backend.
-            let (plan, ipm_iterations) = if backend == "ipm" {
-                let mut ipm = IpmBackend::default();
-                let plan = solve_observed(&problem, &settings, &mut (), &mut ipm);
-                (plan, Some(ipm.iterations))
-            } else {
-                (
-                    solve_observed(&problem, &settings, &mut (), fresh().as_mut()),
+            // A fresh backend per solve, as `solve` makes one (no warm start
+            // carried from one solve to the next). With the interior point,
+            // also its iterations (one factorisation each; the active-set
+            // step's Newton steps where it solved a subproblem, not those of
+            // its failed attempts).
+            let (plan, ipm_iterations) = match backend.as_str() {
+                "ipm" => {
+                    let mut ipm = IpmBackend::default();
+                    let plan = solve_observed(&problem, &settings, &mut (), &mut ipm);
+                    (plan, Some(ipm.iterations))
+                }
+                "clarabel" => (
+                    solve_observed(
+                        &problem,
+                        &settings,
+                        &mut (),
+                        &mut ClarabelBackend::default(),
+                    ),
                     None,
-                )
+                ),
+                other => panic!("unknown backend {other:?} (ipm or clarabel)"),
             };
             let plan = plan.expect("solve runs");
             if best
