@@ -3,9 +3,9 @@
 
 Runs `cargo bench --bench sweep -- --isolate --repeat R K...` and prints,
 per K: iterations, objective, solve time, time per iteration and per
-iteration and stage, the interior point's iterations and the subproblem
-time per interior-point iteration and stage, and the process's peak
-resident memory. With
+iteration and stage, the interior point's iterations, all the
+factorisations of the reduced KKT system and the subproblem time per
+factorisation and stage, and the process's peak resident memory. With
 --markdown FILE the table replaces the `horizons` section of FILE.
 
 Usage: python3 benches/horizons.py [--repeat 1] [--markdown docs/benchmarks.md] [K ...]
@@ -37,17 +37,19 @@ def main():
         cwd=ROOT, check=True, capture_output=True, text=True).stdout
     rows = [json.loads(l) for l in out.splitlines() if l.startswith("{")]
     lines = ["| K | status | iterations | J | solve (s) | per iteration (ms) "
-             "| per iteration and stage (us) | interior-point iterations "
-             "| subproblem per interior-point iteration and stage (us) | peak memory (MB) |",
-             "|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+             "| per iteration and stage (us) | interior-point iterations | factorisations "
+             "| subproblem per factorisation and stage (us) | peak memory (MB) |",
+             "|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in rows:
         k, per = r["K"], r["time_per_iteration_s"]
         mem, ipm = r.get("peak_rss_kb"), r.get("ipm_iterations")
-        sub = f"{1e6 * r['subproblem_s'] / ipm / k:.2f}" if ipm else "-"
+        fac = r.get("ipm_factorizations")
+        sub = f"{1e6 * r['subproblem_s'] / fac / k:.2f}" if fac else "-"
         mem_mb = f"{mem / 1024:.1f}" if mem else "-"
         lines.append(
             f"| {k} | {r['status']} | {r['iterations']} | {r['objective']:.7f} | {r['solve_time_s']:.3f} "
-            f"| {1e3 * per:.2f} | {1e6 * per / k:.1f} | {ipm or '-'} | {sub} | {mem_mb} |")
+            f"| {1e3 * per:.2f} | {1e6 * per / k:.1f} | {ipm or '-'} | {fac or '-'} | {sub} "
+            f"| {mem_mb} |")
     print("\n".join(lines))
     if args.markdown:
         write_section(args.markdown, "horizons", "\n".join([
@@ -55,10 +57,10 @@ def main():
             f"Paper-car with dt = 4 / K, each K in its own process (the peak memory is that K's "
             f"alone), best of {args.repeat}. The interior-point iterations are those that solved "
             f"the solve's subproblems (one factorisation each; the active-set step's Newton steps "
-            f"where it solved one, not those of its failed attempts); the subproblem time (all of "
-            f"the interior point's and the active-set step's work, failed attempts included) per "
-            f"interior-point iteration and stage bounds the KKT solve's cost per factorisation and "
-            f"stage from above.", ""] + lines))
+            f"where it solved one); the factorisations also count the active-set step's failed "
+            f"attempts and the cold retries, so the subproblem time per factorisation and stage is "
+            f"the KKT solve's cost (one factorisation, its solves and the residuals) per stage.",
+            ""] + lines))
 
 
 if __name__ == "__main__":

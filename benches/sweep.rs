@@ -2,7 +2,8 @@
 //! sweep 20 40 80 160 320, dt = 4 / K) and prints one JSON line per K:
 //! iterations, objective, the best wall time over `--repeat N` solves
 //! (default 5), time per iteration, the interior point's iterations over
-//! the solve and the process's peak resident memory (Linux `VmHWM`). Used
+//! the solve and all its factorisations (failed active-set attempts
+//! included), and the process's peak resident memory (Linux `VmHWM`). Used
 //! by `benches/peers/compare.py`.
 //!
 //! `cargo bench --bench sweep -- [--repeat N] [--isolate] [--backend ipm|clarabel] [K ...]`
@@ -58,18 +59,18 @@ fn main() {
     };
     for k in ks {
         let problem = paper_car::problem(1.0, k).expect("valid paper-car");
-        let mut best = None::<(tlqg::solve::Plan<3, 2>, Option<u64>)>;
+        let mut best = None::<(tlqg::solve::Plan<3, 2>, Option<(u64, u64)>)>;
         for _ in 0..repeat {
             // A fresh backend per solve, as `solve` makes one (no warm start
             // carried from one solve to the next). With the interior point,
             // also its iterations (one factorisation each; the active-set
             // step's Newton steps where it solved a subproblem, not those of
-            // its failed attempts).
-            let (plan, ipm_iterations) = match backend.as_str() {
+            // its failed attempts) and all its factorisations (those too).
+            let (plan, ipm_counts) = match backend.as_str() {
                 "ipm" => {
                     let mut ipm = IpmBackend::default();
                     let plan = solve_observed(&problem, &settings, &mut (), &mut ipm);
-                    (plan, Some(ipm.iterations))
+                    (plan, Some((ipm.iterations, ipm.factorizations)))
                 }
                 "clarabel" => (
                     solve_observed(
@@ -87,10 +88,10 @@ fn main() {
                 .as_ref()
                 .is_none_or(|b| plan.timings.total < b.0.timings.total)
             {
-                best = Some((plan, ipm_iterations));
+                best = Some((plan, ipm_counts));
             }
         }
-        let (p, ipm_iterations) = best.expect("at least one solve");
+        let (p, ipm_counts) = best.expect("at least one solve");
         let line = serde_json::json!({
             "solver": "tlqg",
             "backend": backend,
@@ -107,7 +108,8 @@ fn main() {
                 / p.iterations.max(1) as f64,
             "evaluation_s": p.timings.evaluation,
             "subproblem_s": p.timings.subproblem,
-            "ipm_iterations": ipm_iterations,
+            "ipm_iterations": ipm_counts.map(|c| c.0),
+            "ipm_factorizations": ipm_counts.map(|c| c.1),
             "peak_rss_kb": peak_rss_kb(),
         });
         println!("{line}");

@@ -133,6 +133,7 @@ impl Setup {
         if !self.base_finite || self.bp_distinct.iter().any(|&p| !kv[p].is_finite()) {
             return Err("non-finite reduced system".into());
         }
+        self.w.factorizations += 1;
         self.ldl
             .factor(&self.kv, &self.signs, reg.max(1e-12), 1e-13)
             .map_err(|e| format!("LDL^T factorisation failed: {e}"))?;

@@ -141,6 +141,11 @@ pub struct IpmBackend {
     /// subproblem solved by the active-set step counts its Newton
     /// iterations, one factorisation each).
     pub iterations: u64,
+    /// Numeric factorisations of the reduced system over all subproblems
+    /// this backend tried, solved or not: the interior point's, the cold
+    /// retries' and the active-set step's, those of its failed attempts
+    /// included (the work behind [`IpmBackend::iterations`]).
+    pub factorizations: u64,
     /// Warm starts that failed and were retried cold.
     pub cold_retries: usize,
     /// Subproblems solved by the active-set step (see
@@ -156,6 +161,7 @@ impl std::fmt::Debug for IpmBackend {
             .field("counts", &self.counts)
             .field("last_fallback", &self.last_fallback)
             .field("iterations", &self.iterations)
+            .field("factorizations", &self.factorizations)
             .field("cold_retries", &self.cold_retries)
             .field("active_set", &self.active_set)
             .field("set_up", &self.setup.is_some())
@@ -172,6 +178,7 @@ impl Clone for IpmBackend {
             counts: (0, 0),
             last_fallback: None,
             iterations: 0,
+            factorizations: 0,
             cold_retries: 0,
             active_set: (0, 0),
             setup: None,
@@ -209,6 +216,7 @@ impl ConicBackend for IpmBackend {
         if !reuse {
             self.setup = Setup::new(qp);
         }
+        let before = self.setup.as_ref().map_or(0, |s| s.w.factorizations);
         let out = match self.setup.as_mut() {
             Some(s) => {
                 let warm = self.settings.warm_start && s.w.solved;
@@ -222,6 +230,7 @@ impl ConicBackend for IpmBackend {
             }
             None => Err("unsupported subproblem structure".to_string()),
         };
+        self.factorizations += self.setup.as_ref().map_or(0, |s| s.w.factorizations) - before;
         match out {
             Ok(sol) => {
                 if let Some(s) = &self.setup {

@@ -162,6 +162,8 @@ pub(super) struct Work {
     /// Whether the latest subproblem was solved by the active-set step
     /// (`None`: not tried).
     pub(super) active: Option<bool>,
+    /// Numeric factorisations of the reduced system since the setup.
+    pub(super) factorizations: u64,
 }
 
 pub(super) fn pattern(m: SparseColMatRef<'_, usize, f64>) -> (Vec<usize>, Vec<usize>) {
@@ -672,6 +674,7 @@ impl Work {
             solved: false,
             ref_tol: 0.0,
             active: None,
+            factorizations: 0,
         }
     }
 }

@@ -574,7 +574,7 @@ fn the_active_set_step_solves_nearby_subproblems() {
 
 /// Where the active set changes (the cost reversed), the step's
 /// updates or the interior point find the new one: the solution is
-/// the cold start's.
+/// the cold start's. The factorisation count is the work done.
 #[test]
 fn a_changed_active_set_still_gives_the_solution() {
     for seed in 0..20 {
@@ -588,8 +588,20 @@ fn a_changed_active_set_still_gives_the_solution() {
             },
             ..IpmBackend::default()
         };
-        assert_eq!(ipm.solve(&r1.qp()).status, QpStatus::Solved);
+        let first = ipm.solve(&r1.qp());
+        assert_eq!(first.status, QpStatus::Solved);
+        // A cold start: one factorisation for the starting point, one per
+        // iteration.
+        assert_eq!(ipm.factorizations, u64::from(first.iterations) + 1);
         let a = ipm.solve(&r2.qp());
+        let added = ipm.factorizations - u64::from(first.iterations) - 1;
+        if ipm.active_set.0 == 1 {
+            // Solved by the step: its Newton iterations are all the work.
+            assert_eq!(added, u64::from(a.iterations), "seed {seed}");
+        } else {
+            // The step's failed attempt, then the interior point.
+            assert!(added >= u64::from(a.iterations), "seed {seed}");
+        }
         let c = ClarabelBackend::default().solve(&r2.qp());
         assert_eq!(a.status, QpStatus::Solved, "seed {seed}");
         let size = 1.0 + inf_norm(&a.z) + inf_norm(&a.x);
