@@ -37,6 +37,62 @@ fn err(path: &Path, e: impl std::fmt::Display) -> PlotError {
     }
 }
 
+/// Values beyond this magnitude are left out of every axis range: no
+/// figure shows them, and plotters' tick placement does not end on a range
+/// whose span overflows or drowns in rounding.
+const LIMIT: f64 = 1e12;
+
+/// Whether `v` can set an axis range (finite, within [`LIMIT`]).
+fn plottable(v: f64) -> bool {
+    v.abs() <= LIMIT
+}
+
+/// The smallest and largest plottable value of `values`, `None` if there
+/// is none.
+fn extent(values: impl IntoIterator<Item = f64>) -> Option<(f64, f64)> {
+    values
+        .into_iter()
+        .filter(|v| plottable(*v))
+        .fold(None, |acc, v| match acc {
+            None => Some((v, v)),
+            Some((a, b)) => Some((a.min(v), b.max(v))),
+        })
+}
+
+/// An axis over `extent` (`fallback` where there is none), widened by
+/// `pad` on each side and to at least `1e-9` of its magnitude, so that it
+/// never collapses to a point.
+fn axis(extent: Option<(f64, f64)>, pad: f64, fallback: (f64, f64)) -> std::ops::Range<f64> {
+    let (lo, hi) = extent.unwrap_or(fallback);
+    let w = (hi - lo).max(1e-9 * (1.0 + lo.abs().max(hi.abs())));
+    let (mid, half) = (0.5 * (lo + hi), 0.5 * w);
+    (mid - half - pad)..(mid + half + pad)
+}
+
+/// The plane's ranges, and the points drawn in them.
+#[derive(Clone, Copy)]
+struct View {
+    x: (f64, f64),
+    y: (f64, f64),
+}
+
+impl View {
+    /// `p` moved to within ten spans of the ranges (plotters' rasteriser
+    /// overflows on pixel coordinates near `i32::MAX`); `None` for a NaN.
+    fn pt(&self, p: (f64, f64)) -> Option<(f64, f64)> {
+        let clamp = |v: f64, (a, b): (f64, f64)| {
+            let w = 10.0 * (b - a);
+            v.clamp(a - w, b + w)
+        };
+        (!(p.0.is_nan() || p.1.is_nan())).then(|| (clamp(p.0, self.x), clamp(p.1, self.y)))
+    }
+
+    /// The drawable points of `pts`, as [`View::pt`] moves them.
+    fn path(&self, pts: impl IntoIterator<Item = (f64, f64)>) -> Vec<(f64, f64)> {
+        pts.into_iter().filter_map(|p| self.pt(p)).collect()
+    }
+}
+
 fn circle(c: [f64; 2], r: f64) -> Vec<(f64, f64)> {
     (0..=48)
         .map(|k| {
@@ -62,7 +118,8 @@ pub fn ellipse(m: [f64; 2], a: f64, b: f64, c: f64) -> Vec<(f64, f64)> {
         .collect()
 }
 
-/// Square plot ranges around every point, with a margin.
+/// Square plot ranges around every plottable point (see [`LIMIT`]), with
+/// a margin.
 fn bounds(scene: &Scene, paths: &[&[(f64, f64)]]) -> ((f64, f64), (f64, f64)) {
     let mut pts: Vec<(f64, f64)> = paths.iter().flat_map(|p| p.iter().copied()).collect();
     pts.extend(scene.landmarks.iter().map(|l| (l.0[0], l.0[1])));
@@ -74,21 +131,17 @@ fn bounds(scene: &Scene, paths: &[&[(f64, f64)]]) -> ((f64, f64), (f64, f64)) {
         pts.extend([(g[0] - r, g[1] - r), (g[0] + r, g[1] + r)]);
     }
     pts.push((scene.start[0], scene.start[1]));
-    let (mut x0, mut x1, mut y0, mut y1) = (
-        f64::INFINITY,
-        f64::NEG_INFINITY,
-        f64::INFINITY,
-        f64::NEG_INFINITY,
-    );
-    for (x, y) in pts
+    let pts: Vec<(f64, f64)> = pts
         .into_iter()
-        .filter(|p| p.0.is_finite() && p.1.is_finite())
-    {
-        x0 = x0.min(x);
-        x1 = x1.max(x);
-        y0 = y0.min(y);
-        y1 = y1.max(y);
-    }
+        .filter(|p| plottable(p.0) && plottable(p.1))
+        .collect();
+    let ((x0, x1), (y0, y1)) = match (
+        extent(pts.iter().map(|p| p.0)),
+        extent(pts.iter().map(|p| p.1)),
+    ) {
+        (Some(x), Some(y)) => (x, y),
+        _ => ((-1.0, 1.0), (-1.0, 1.0)),
+    };
     let span = (x1 - x0).max(y1 - y0).max(1e-3) * 1.15;
     let (cx, cy) = (0.5 * (x0 + x1), 0.5 * (y0 + y1));
     (
@@ -104,7 +157,7 @@ type Chart<'a, 'b> = ChartContext<
 >;
 
 /// Draws the scene: sensing-quality shading, keep-out zones, goal, start.
-fn draw_scene(chart: &mut Chart<'_, '_>, scene: &Scene) -> Result<(), String> {
+fn draw_scene(chart: &mut Chart<'_, '_>, scene: &Scene, v: View) -> Result<(), String> {
     let e = |x: DrawingAreaErrorKind<std::io::Error>| x.to_string();
     // Sensing quality: rings where the noise variance is 1.5, 2, 3, 5 times
     // its value at the landmark, darker where measurements are better.
@@ -116,7 +169,10 @@ fn draw_scene(chart: &mut Chart<'_, '_>, scene: &Scene) -> Result<(), String> {
             let r = ((f - 1.0) * base / per).sqrt();
             let shade = RGBColor(255, 200, 0).mix(0.12 + 0.08 * j as f64);
             chart
-                .draw_series(std::iter::once(Polygon::new(circle(*p, r), shade.filled())))
+                .draw_series(std::iter::once(Polygon::new(
+                    v.path(circle(*p, r)),
+                    shade.filled(),
+                )))
                 .map_err(e)?;
         }
     }
@@ -125,7 +181,8 @@ fn draw_scene(chart: &mut Chart<'_, '_>, scene: &Scene) -> Result<(), String> {
             scene
                 .landmarks
                 .iter()
-                .map(|(p, ..)| TriangleMarker::new((p[0], p[1]), 8, BLACK.filled())),
+                .filter_map(|(p, ..)| v.pt((p[0], p[1])))
+                .map(|p| TriangleMarker::new(p, 8, BLACK.filled())),
         )
         .map_err(e)?
         .label("landmark (shade: sensing quality)")
@@ -136,7 +193,8 @@ fn draw_scene(chart: &mut Chart<'_, '_>, scene: &Scene) -> Result<(), String> {
                 scene
                     .lights
                     .iter()
-                    .map(|(p, ..)| Circle::new((p[0], p[1]), 6, RGBColor(200, 120, 0).filled())),
+                    .filter_map(|(p, ..)| v.pt((p[0], p[1])))
+                    .map(|p| Circle::new(p, 6, RGBColor(200, 120, 0).filled())),
             )
             .map_err(e)?
             .label("position-sensor light")
@@ -145,12 +203,12 @@ fn draw_scene(chart: &mut Chart<'_, '_>, scene: &Scene) -> Result<(), String> {
     for (k, (c, r)) in scene.keep_out.iter().enumerate() {
         chart
             .draw_series(std::iter::once(Polygon::new(
-                circle(*c, *r),
+                v.path(circle(*c, *r)),
                 RED.mix(0.25).filled(),
             )))
             .map_err(e)?;
         let s = chart
-            .draw_series(LineSeries::new(circle(*c, *r), RED.stroke_width(2)))
+            .draw_series(LineSeries::new(v.path(circle(*c, *r)), RED.stroke_width(2)))
             .map_err(e)?;
         if k == 0 {
             s.label("keep-out zone").legend(|(x, y)| {
@@ -160,17 +218,16 @@ fn draw_scene(chart: &mut Chart<'_, '_>, scene: &Scene) -> Result<(), String> {
     }
     if let Some((g, r)) = scene.goal {
         chart
-            .draw_series(LineSeries::new(circle(g, r), GREEN.stroke_width(2)))
+            .draw_series(LineSeries::new(v.path(circle(g, r)), GREEN.stroke_width(2)))
             .map_err(e)?
             .label("goal ball")
             .legend(|(x, y)| PathElement::new(vec![(x - 8, y), (x + 8, y)], GREEN.stroke_width(2)));
     }
     chart
-        .draw_series(std::iter::once(Cross::new(
-            (scene.start[0], scene.start[1]),
-            7,
-            BLACK.stroke_width(2),
-        )))
+        .draw_series(
+            v.pt((scene.start[0], scene.start[1]))
+                .map(|p| Cross::new(p, 7, BLACK.stroke_width(2))),
+        )
         .map_err(e)?
         .label("start")
         .legend(|(x, y)| Cross::new((x, y), 5, BLACK.stroke_width(2)));
@@ -182,8 +239,12 @@ fn plane<'a, 'b>(
     title: &str,
     scene: &Scene,
     paths: &[&[(f64, f64)]],
-) -> Result<Chart<'a, 'b>, String> {
+) -> Result<(Chart<'a, 'b>, View), String> {
     let ((x0, x1), (y0, y1)) = bounds(scene, paths);
+    let view = View {
+        x: (x0, x1),
+        y: (y0, y1),
+    };
     let mut chart = ChartBuilder::on(root)
         .caption(title, ("sans-serif", 22))
         .margin(12)
@@ -198,8 +259,8 @@ fn plane<'a, 'b>(
         .light_line_style(WHITE.mix(0.0))
         .draw()
         .map_err(|e| e.to_string())?;
-    draw_scene(&mut chart, scene)?;
-    Ok(chart)
+    draw_scene(&mut chart, scene, view)?;
+    Ok((chart, view))
 }
 
 fn finish<'a, 'b: 'a>(chart: &mut Chart<'a, 'b>) -> Result<(), String> {
@@ -223,12 +284,15 @@ pub fn plan_svg(
     let root = SVGBackend::new(path, (820, 820)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| err(path, e))?;
     let run = || -> Result<(), String> {
-        let mut chart = plane(&root, title, scene, &[traj])?;
+        let (mut chart, v) = plane(&root, title, scene, &[traj])?;
         let every = (traj.len() / 20).max(1);
         for (k, (p, c)) in traj.iter().zip(cov).enumerate().step_by(every) {
+            if !(plottable(p.0) && plottable(p.1) && c.iter().all(|v| plottable(*v))) {
+                continue;
+            }
             let s = chart
                 .draw_series(LineSeries::new(
-                    ellipse([p.0, p.1], c[0], c[1], c[2]),
+                    v.path(ellipse([p.0, p.1], c[0], c[1], c[2])),
                     BLUE.mix(0.6),
                 ))
                 .map_err(|e| e.to_string())?;
@@ -238,12 +302,19 @@ pub fn plan_svg(
             }
         }
         chart
-            .draw_series(LineSeries::new(traj.iter().copied(), BLUE.stroke_width(3)))
+            .draw_series(LineSeries::new(
+                v.path(traj.iter().copied()),
+                BLUE.stroke_width(3),
+            ))
             .map_err(|e| e.to_string())?
             .label("planned trajectory")
             .legend(|(x, y)| PathElement::new(vec![(x - 8, y), (x + 8, y)], BLUE.stroke_width(3)));
         chart
-            .draw_series(traj.iter().map(|p| Circle::new(*p, 2, BLUE.filled())))
+            .draw_series(
+                v.path(traj.iter().copied())
+                    .into_iter()
+                    .map(|p| Circle::new(p, 2, BLUE.filled())),
+            )
             .map_err(|e| e.to_string())?;
         finish(&mut chart)
     };
@@ -264,10 +335,10 @@ pub fn execution_svg(
     let run = || -> Result<(), String> {
         let mut all: Vec<&[(f64, f64)]> = vec![plan];
         all.extend(runs.iter().map(|r| r.as_slice()));
-        let mut chart = plane(&root, title, scene, &all)?;
+        let (mut chart, v) = plane(&root, title, scene, &all)?;
         for (k, r) in runs.iter().enumerate() {
             let s = chart
-                .draw_series(LineSeries::new(r.iter().copied(), BLACK.mix(0.35)))
+                .draw_series(LineSeries::new(v.path(r.iter().copied()), BLACK.mix(0.35)))
                 .map_err(|e| e.to_string())?;
             if k == 0 {
                 s.label("executions (true state)").legend(|(x, y)| {
@@ -276,7 +347,10 @@ pub fn execution_svg(
             }
         }
         chart
-            .draw_series(LineSeries::new(plan.iter().copied(), BLUE.stroke_width(3)))
+            .draw_series(LineSeries::new(
+                v.path(plan.iter().copied()),
+                BLUE.stroke_width(3),
+            ))
             .map_err(|e| e.to_string())?
             .label("plan")
             .legend(|(x, y)| PathElement::new(vec![(x - 8, y), (x + 8, y)], BLUE.stroke_width(3)));
@@ -297,10 +371,10 @@ pub fn estimate_svg(
     let root = SVGBackend::new(path, (820, 820)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| err(path, e))?;
     let run = || -> Result<(), String> {
-        let mut chart = plane(&root, title, scene, &[truth, estimate])?;
+        let (mut chart, v) = plane(&root, title, scene, &[truth, estimate])?;
         chart
             .draw_series(LineSeries::new(
-                truth.iter().copied(),
+                v.path(truth.iter().copied()),
                 BLACK.stroke_width(2),
             ))
             .map_err(|e| e.to_string())?
@@ -308,7 +382,7 @@ pub fn estimate_svg(
             .legend(|(x, y)| PathElement::new(vec![(x - 8, y), (x + 8, y)], BLACK.stroke_width(2)));
         chart
             .draw_series(LineSeries::new(
-                estimate.iter().copied(),
+                v.path(estimate.iter().copied()),
                 MAGENTA.stroke_width(2),
             ))
             .map_err(|e| e.to_string())?
@@ -318,9 +392,9 @@ pub fn estimate_svg(
             });
         chart
             .draw_series(
-                estimate
-                    .iter()
-                    .map(|p| Circle::new(*p, 2, MAGENTA.filled())),
+                v.path(estimate.iter().copied())
+                    .into_iter()
+                    .map(|p| Circle::new(p, 2, MAGENTA.filled())),
             )
             .map_err(|e| e.to_string())?;
         finish(&mut chart)
@@ -343,18 +417,14 @@ pub fn convergence_svg(
     let run = || -> Result<(), String> {
         let (top, bottom) = root.split_vertically(300);
         let n = objective.len().max(2) as f64;
-        let (lo, hi) = objective
-            .iter()
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
-                (a.min(v), b.max(v))
-            });
-        let pad = ((hi - lo) * 0.1).max(1e-9);
+        let ext = extent(objective.iter().copied());
+        let pad = ext.map_or(0.0, |(lo, hi)| 0.1 * (hi - lo));
         let mut c1 = ChartBuilder::on(&top)
             .caption(title, ("sans-serif", 20))
             .margin(10)
             .x_label_area_size(30)
             .y_label_area_size(60)
-            .build_cartesian_2d(0.0..n - 1.0, lo - pad..hi + pad)
+            .build_cartesian_2d(0.0..n - 1.0, axis(ext, pad, (0.0, 1.0)))
             .map_err(|e| e.to_string())?;
         c1.configure_mesh()
             .x_desc("iteration")
@@ -362,28 +432,23 @@ pub fn convergence_svg(
             .draw()
             .map_err(|e| e.to_string())?;
         c1.draw_series(LineSeries::new(
-            objective.iter().enumerate().map(|(i, &v)| (i as f64, v)),
+            objective
+                .iter()
+                .enumerate()
+                .filter(|(_, v)| plottable(**v))
+                .map(|(i, &v)| (i as f64, v)),
             BLUE.stroke_width(2),
         ))
         .map_err(|e| e.to_string())?;
+        // (log10 of a NaN or an infinity is not plottable and is left out.)
         let lg = |v: f64| v.max(1e-16).log10();
-        let ymin = primal
-            .iter()
-            .chain(dual)
-            .map(|&v| lg(v))
-            .fold(0.0f64, f64::min)
-            - 0.5;
-        let ymax = primal
-            .iter()
-            .chain(dual)
-            .map(|&v| lg(v))
-            .fold(-16.0f64, f64::max)
-            + 0.5;
+        let logs = extent(primal.iter().chain(dual).map(|&v| lg(v)));
+        let (ymin, ymax) = logs.map_or((-16.0, 0.0), |(a, b)| (a.min(0.0), b.max(-16.0)));
         let mut c2 = ChartBuilder::on(&bottom)
             .margin(10)
             .x_label_area_size(30)
             .y_label_area_size(60)
-            .build_cartesian_2d(0.0..n - 1.0, ymin..ymax)
+            .build_cartesian_2d(0.0..n - 1.0, axis(Some((ymin, ymax)), 0.5, (-16.0, 0.0)))
             .map_err(|e| e.to_string())?;
         c2.configure_mesh()
             .x_desc("iteration")
@@ -391,14 +456,21 @@ pub fn convergence_svg(
             .draw()
             .map_err(|e| e.to_string())?;
         c2.draw_series(LineSeries::new(
-            primal.iter().enumerate().map(|(i, &v)| (i as f64, lg(v))),
+            primal
+                .iter()
+                .enumerate()
+                .map(|(i, &v)| (i as f64, lg(v)))
+                .filter(|p| plottable(p.1)),
             RED.stroke_width(2),
         ))
         .map_err(|e| e.to_string())?
         .label("primal (largest constraint violation)")
         .legend(|(x, y)| PathElement::new(vec![(x - 8, y), (x + 8, y)], RED.stroke_width(2)));
         c2.draw_series(LineSeries::new(
-            dual.iter().enumerate().map(|(i, &v)| (i as f64, lg(v))),
+            dual.iter()
+                .enumerate()
+                .map(|(i, &v)| (i as f64, lg(v)))
+                .filter(|p| plottable(p.1)),
             GREEN.stroke_width(2),
         ))
         .map_err(|e| e.to_string())?
@@ -430,22 +502,15 @@ pub fn separation_svg(
         let (top, bottom) = root.split_vertically(320);
         let lx: Vec<f64> = eps.iter().map(|e| e.log10()).collect();
         let ly: Vec<f64> = ratio.iter().map(|r| r.max(1e-6).log10()).collect();
-        let (x0, x1) = lx
-            .iter()
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
-                (a.min(v), b.max(v))
-            });
-        let (y0, y1) = ly
-            .iter()
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
-                (a.min(v), b.max(v))
-            });
         let mut c1 = ChartBuilder::on(&top)
             .caption(title, ("sans-serif", 20))
             .margin(10)
             .x_label_area_size(32)
             .y_label_area_size(60)
-            .build_cartesian_2d(x0 - 0.1..x1 + 0.1, y0 - 0.3..y1 + 0.3)
+            .build_cartesian_2d(
+                axis(extent(lx.iter().copied()), 0.1, (-1.0, 0.0)),
+                axis(extent(ly.iter().copied()), 0.3, (-1.0, 0.0)),
+            )
             .map_err(|e| e.to_string())?;
         c1.configure_mesh()
             .x_desc("log10 eps")
@@ -484,17 +549,17 @@ pub fn separation_svg(
             .filter(|(_, v)| v.is_finite())
             .map(|(&e, &v)| (e, v))
             .collect();
-        let (v0, v1) = pts
-            .iter()
-            .fold((0.0f64, 0.0f64), |(a, b), p| (a.min(p.1), b.max(p.1)));
-        let (e0, e1) = eps
-            .iter()
-            .fold((f64::INFINITY, 0.0f64), |(a, b), &v| (a.min(v), b.max(v)));
+        let (v0, v1) =
+            extent(pts.iter().map(|p| p.1)).map_or((0.0, 0.0), |(a, b)| (a.min(0.0), b.max(0.0)));
+        let (e0, e1) = extent(eps.iter().copied()).unwrap_or((0.1, 1.0));
         let mut c2 = ChartBuilder::on(&bottom)
             .margin(10)
             .x_label_area_size(32)
             .y_label_area_size(60)
-            .build_cartesian_2d(0.9 * e0..1.05 * e1, v0 - 0.02..v1 + 0.02)
+            .build_cartesian_2d(
+                axis(Some((0.9 * e0, 1.05 * e1)), 0.0, (0.1, 1.0)),
+                axis(Some((v0, v1)), 0.02, (0.0, 0.0)),
+            )
             .map_err(|e| e.to_string())?;
         c2.configure_mesh()
             .x_desc("eps")

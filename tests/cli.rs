@@ -314,3 +314,68 @@ fn a_closed_standard_output_is_not_a_panic() {
         assert!(dir.join(f).is_file(), "{f} not written");
     }
 }
+
+/// Values that overflow the evaluations (a noise growth of `1e308` per
+/// squared distance, a keep-out zone centred at `1e308`) end in the
+/// non-finite-evaluation status with its exit code, and the figures are
+/// still drawn: their axes leave out what no figure can show (plotters'
+/// tick placement never ended on such ranges).
+#[test]
+fn overflowing_values_end_with_a_status_and_the_figures() {
+    let cases = [
+        ("var_per_dist2 = 0.1", "var_per_dist2 = 1e308"),
+        ("center = [2.4, 0.1]", "center = [1e308, 0.1]"),
+    ];
+    for (i, (from, to)) in cases.iter().enumerate() {
+        assert!(PAPER.contains(from), "{from}");
+        let dir = tmpdir(&format!("overflow{i}"));
+        let file = dir.join("s.toml");
+        std::fs::write(&file, PAPER.replacen(from, to, 1)).unwrap();
+        let mut child = Command::new(env!("CARGO_BIN_EXE_tlqg"))
+            .args([
+                "plan",
+                file.to_str().unwrap(),
+                "--out",
+                dir.to_str().unwrap(),
+            ])
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .expect("runs");
+        let start = std::time::Instant::now();
+        while child.try_wait().expect("waits").is_none() {
+            if start.elapsed() > std::time::Duration::from_secs(120) {
+                child.kill().ok();
+                panic!("{to}: still running after 120 s");
+            }
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        }
+        let out = child.wait_with_output().expect("waits");
+        let (stdout, stderr) = (
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr),
+        );
+        assert_eq!(out.status.code(), Some(1), "{to}: {stdout}{stderr}");
+        assert!(stdout.contains("non-finite evaluation"), "{to}: {stdout}");
+        assert!(!stderr.contains("panicked"), "{to}: {stderr}");
+        for svg in ["plan.svg", "convergence.svg"] {
+            let path = dir.join(svg);
+            let text = std::fs::read_to_string(&path).unwrap();
+            let doc = roxmltree::Document::parse(&text)
+                .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+            assert_eq!(doc.root_element().tag_name().name(), "svg");
+            // No coordinate is a NaN or an infinity.
+            for n in doc.descendants() {
+                for a in n.attributes() {
+                    let v = a.value();
+                    assert!(
+                        !v.contains("NaN") && !v.contains("inf"),
+                        "{}: {}={v}",
+                        path.display(),
+                        a.name()
+                    );
+                }
+            }
+        }
+    }
+}
