@@ -488,7 +488,8 @@ pub fn convergence_svg(
 
 /// The separation experiment: `|mean| / std` of the cost error against
 /// `eps` (log-log, with the slope-1 line of the first-order theory through
-/// the largest `eps`), and `eps^2 ln P(exit)` against `eps`.
+/// the largest `eps`), and `eps^2 ln P(exit)` against `eps`. The three
+/// slices have one entry per `eps`, at least one.
 pub fn separation_svg(
     path: &Path,
     title: &str,
@@ -496,6 +497,17 @@ pub fn separation_svg(
     ratio: &[f64],
     scaled_log_exit: &[f64],
 ) -> Result<(), PlotError> {
+    if eps.is_empty() || ratio.len() != eps.len() || scaled_log_exit.len() != eps.len() {
+        return Err(err(
+            path,
+            format!(
+                "needs one ratio and one exit value per eps, at least one eps (got {}, {}, {})",
+                eps.len(),
+                ratio.len(),
+                scaled_log_exit.len()
+            ),
+        ));
+    }
     let root = SVGBackend::new(path, (900, 640)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| err(path, e))?;
     let run = || -> Result<(), String> {

@@ -379,3 +379,21 @@ fn overflowing_values_end_with_a_status_and_the_figures() {
         }
     }
 }
+
+/// The separation figure refuses inputs it cannot draw with an error that
+/// says why, not a panic.
+#[test]
+fn the_separation_figure_refuses_empty_or_mismatched_inputs() {
+    let path = tmpdir("separation-bad").join("s.svg");
+    for (eps, ratio, exit) in [
+        (&[][..], &[][..], &[][..]),
+        (&[0.1, 0.2][..], &[1.0][..], &[0.0, 0.0][..]),
+    ] {
+        let e = tlqg::plot::separation_svg(&path, "t", eps, ratio, exit).expect_err("refused");
+        assert!(
+            e.message.contains("one ratio and one exit value per eps"),
+            "{e}"
+        );
+    }
+    tlqg::plot::separation_svg(&path, "t", &[0.1, 0.3], &[0.5, 1.2], &[-1.0, -0.8]).expect("draws");
+}
