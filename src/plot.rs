@@ -131,10 +131,7 @@ fn bounds(scene: &Scene, paths: &[&[(f64, f64)]]) -> ((f64, f64), (f64, f64)) {
         pts.extend([(g[0] - r, g[1] - r), (g[0] + r, g[1] + r)]);
     }
     pts.push((scene.start[0], scene.start[1]));
-    let pts: Vec<(f64, f64)> = pts
-        .into_iter()
-        .filter(|p| plottable(p.0) && plottable(p.1))
-        .collect();
+    pts.retain(|p| plottable(p.0) && plottable(p.1));
     let ((x0, x1), (y0, y1)) = match (
         extent(pts.iter().map(|p| p.0)),
         extent(pts.iter().map(|p| p.1)),
@@ -301,20 +298,14 @@ pub fn plan_svg(
                     .legend(|(x, y)| Circle::new((x, y), 5, BLUE.mix(0.6)));
             }
         }
+        let traj = v.path(traj.iter().copied());
         chart
-            .draw_series(LineSeries::new(
-                v.path(traj.iter().copied()),
-                BLUE.stroke_width(3),
-            ))
+            .draw_series(LineSeries::new(traj.iter().copied(), BLUE.stroke_width(3)))
             .map_err(|e| e.to_string())?
             .label("planned trajectory")
             .legend(|(x, y)| PathElement::new(vec![(x - 8, y), (x + 8, y)], BLUE.stroke_width(3)));
         chart
-            .draw_series(
-                v.path(traj.iter().copied())
-                    .into_iter()
-                    .map(|p| Circle::new(p, 2, BLUE.filled())),
-            )
+            .draw_series(traj.iter().map(|p| Circle::new(*p, 2, BLUE.filled())))
             .map_err(|e| e.to_string())?;
         finish(&mut chart)
     };
@@ -380,9 +371,10 @@ pub fn estimate_svg(
             .map_err(|e| e.to_string())?
             .label("true state")
             .legend(|(x, y)| PathElement::new(vec![(x - 8, y), (x + 8, y)], BLACK.stroke_width(2)));
+        let estimate = v.path(estimate.iter().copied());
         chart
             .draw_series(LineSeries::new(
-                v.path(estimate.iter().copied()),
+                estimate.iter().copied(),
                 MAGENTA.stroke_width(2),
             ))
             .map_err(|e| e.to_string())?
@@ -392,9 +384,9 @@ pub fn estimate_svg(
             });
         chart
             .draw_series(
-                v.path(estimate.iter().copied())
-                    .into_iter()
-                    .map(|p| Circle::new(p, 2, MAGENTA.filled())),
+                estimate
+                    .iter()
+                    .map(|p| Circle::new(*p, 2, MAGENTA.filled())),
             )
             .map_err(|e| e.to_string())?;
         finish(&mut chart)

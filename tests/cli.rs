@@ -22,8 +22,9 @@ fn tmpdir(name: &str) -> std::path::PathBuf {
     d
 }
 
-/// The file parses as XML, its root is an `<svg>`, and it draws something.
-fn well_formed_svg(path: &std::path::Path) {
+/// `check` on the file parsed as XML, after asserting that its root is an
+/// `<svg>`.
+fn with_svg(path: &std::path::Path, check: impl FnOnce(&roxmltree::Document)) {
     let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     let doc =
         roxmltree::Document::parse(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
@@ -33,16 +34,23 @@ fn well_formed_svg(path: &std::path::Path) {
         "{}",
         path.display()
     );
-    let drawn = doc
-        .descendants()
-        .filter(|n| {
-            matches!(
-                n.tag_name().name(),
-                "polyline" | "path" | "polygon" | "circle"
-            )
-        })
-        .count();
-    assert!(drawn > 20, "{}: only {drawn} shapes", path.display());
+    check(&doc);
+}
+
+/// The file parses as XML, its root is an `<svg>`, and it draws something.
+fn well_formed_svg(path: &std::path::Path) {
+    with_svg(path, |doc| {
+        let drawn = doc
+            .descendants()
+            .filter(|n| {
+                matches!(
+                    n.tag_name().name(),
+                    "polyline" | "path" | "polygon" | "circle"
+                )
+            })
+            .count();
+        assert!(drawn > 20, "{}: only {drawn} shapes", path.display());
+    });
 }
 
 #[test]
@@ -360,22 +368,20 @@ fn overflowing_values_end_with_a_status_and_the_figures() {
         assert!(!stderr.contains("panicked"), "{to}: {stderr}");
         for svg in ["plan.svg", "convergence.svg"] {
             let path = dir.join(svg);
-            let text = std::fs::read_to_string(&path).unwrap();
-            let doc = roxmltree::Document::parse(&text)
-                .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-            assert_eq!(doc.root_element().tag_name().name(), "svg");
             // No coordinate is a NaN or an infinity.
-            for n in doc.descendants() {
-                for a in n.attributes() {
-                    let v = a.value();
-                    assert!(
-                        !v.contains("NaN") && !v.contains("inf"),
-                        "{}: {}={v}",
-                        path.display(),
-                        a.name()
-                    );
+            with_svg(&path, |doc| {
+                for n in doc.descendants() {
+                    for a in n.attributes() {
+                        let v = a.value();
+                        assert!(
+                            !v.contains("NaN") && !v.contains("inf"),
+                            "{}: {}={v}",
+                            path.display(),
+                            a.name()
+                        );
+                    }
                 }
-            }
+            });
         }
     }
 }

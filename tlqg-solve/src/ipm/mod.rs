@@ -216,7 +216,6 @@ impl ConicBackend for IpmBackend {
         if !reuse {
             self.setup = Setup::new(qp);
         }
-        let before = self.setup.as_ref().map_or(0, |s| s.w.factorizations);
         let out = match self.setup.as_mut() {
             Some(s) => {
                 let warm = self.settings.warm_start && s.w.solved;
@@ -230,7 +229,9 @@ impl ConicBackend for IpmBackend {
             }
             None => Err("unsupported subproblem structure".to_string()),
         };
-        self.factorizations += self.setup.as_ref().map_or(0, |s| s.w.factorizations) - before;
+        if let Some(s) = self.setup.as_mut() {
+            self.factorizations += std::mem::take(&mut s.w.factorizations);
+        }
         match out {
             Ok(sol) => {
                 if let Some(s) = &self.setup {

@@ -162,7 +162,8 @@ pub(super) struct Work {
     /// Whether the latest subproblem was solved by the active-set step
     /// (`None`: not tried).
     pub(super) active: Option<bool>,
-    /// Numeric factorisations of the reduced system since the setup.
+    /// Numeric factorisations of the reduced system since the backend last
+    /// collected them.
     pub(super) factorizations: u64,
 }
 
