@@ -8,7 +8,9 @@
 //! (default 3; `Plan::timings.total`, all attempts, a fresh backend per
 //! solve), the time per iteration (that time over `total_iterations`), where
 //! the attempt that gave the plan spent its time (`evaluation_s`,
-//! `subproblem_s`, `line_search_s`: `Plan::timings`), the
+//! `subproblem_s`, `line_search_s`: `Plan::timings`), the interior
+//! point's work over all attempts (`ipm_iterations`, `ipm_factorizations`:
+//! `IpmBackend`'s counters), the
 //! plan's largest distance from the start-goal line (`max_offset`: the
 //! detour towards the beacon) and its controls. Used by
 //! `benches/peers/nxsweep.py`, which solves the same problem with CasADi +
@@ -42,7 +44,7 @@
 //! 1.9097045, 3.1932529, 4.6049926, 6.1328715, 7.7730586 for D = 1..6.
 use nalgebra::{SMatrix, SVector};
 use tlqg::model::{BeliefModel, CostSum, Dynamics, Noise, Observation, Scalar, check};
-use tlqg::solve::{Plan, Problem, Settings, solve};
+use tlqg::solve::{IpmBackend, Plan, Problem, Settings, solve_observed};
 
 /// Time step (s).
 const DT: f64 = 0.1;
@@ -168,17 +170,20 @@ fn run<const D: usize, const NX: usize>(repeat: usize) -> serde_json::Value {
     .expect("valid problem");
 
     let settings = Settings::default();
-    let mut best: Option<Plan<NX, D>> = None;
+    let mut best: Option<(Plan<NX, D>, IpmBackend)> = None;
     for _ in 0..repeat {
-        let plan = solve(&problem, &settings).expect("solve runs");
+        // A fresh backend per solve, as `solve` makes one; kept for its
+        // counts of interior-point iterations and factorisations.
+        let mut ipm = IpmBackend::default();
+        let plan = solve_observed(&problem, &settings, &mut (), &mut ipm).expect("solve runs");
         if best
             .as_ref()
-            .is_none_or(|b| plan.timings.total < b.timings.total)
+            .is_none_or(|b| plan.timings.total < b.0.timings.total)
         {
-            best = Some(plan);
+            best = Some((plan, ipm));
         }
     }
-    let p = best.expect("at least one solve");
+    let (p, ipm) = best.expect("at least one solve");
     let max_offset = p
         .states
         .iter()
@@ -200,6 +205,8 @@ fn run<const D: usize, const NX: usize>(repeat: usize) -> serde_json::Value {
         "evaluation_s": p.timings.evaluation,
         "subproblem_s": p.timings.subproblem,
         "line_search_s": p.timings.line_search,
+        "ipm_iterations": ipm.iterations,
+        "ipm_factorizations": ipm.factorizations,
         "repeat": repeat,
         "max_offset": max_offset,
         "controls": p

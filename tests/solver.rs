@@ -930,6 +930,56 @@ fn the_restoration_phase_rescues_a_start_in_the_shadow_of_zones() {
     assert!((rederive(&b.problem, &plan) - plan.objective).abs() < 1e-9);
 }
 
+/// Corpus file pc-036 (paper-car-like: the default guess's first steps
+/// end against a zone, infeasible, with the violation at 1.83 and the
+/// subproblem needing slacks): the optimality phase hands over to the
+/// restoration phase once the violation has stopped falling over five
+/// accepted steps, without raising the penalty for the stall. It used to raise
+/// it tenfold every five such iterations up to 1e9 (30 of its 55 iterations
+/// spent at the same point, the subproblems failing to the fallback),
+/// before the same restoration phase and the same optimum.
+#[test]
+fn a_stalled_infeasible_iterate_goes_to_restoration_without_raising_the_penalty() {
+    #[derive(Default)]
+    struct Penalties(Vec<f64>);
+    impl tlqg::solve::Observer for Penalties {
+        fn iter(&mut self, r: &tlqg::solve::IterationRecord) {
+            self.0.push(r.penalty);
+        }
+    }
+    let text = include_str!("../benches/corpus/scenarios/pc-036.toml");
+    let tlqg::scenario::Scenario::Unicycle(b) = tlqg::scenario::parse(text, "pc-036").unwrap()
+    else {
+        panic!("a unicycle scenario");
+    };
+    let mut seen = Penalties::default();
+    let plan = tlqg::solve::solve_observed(
+        &b.problem,
+        &b.solver,
+        &mut seen,
+        &mut tlqg::solve::IpmBackend::default(),
+    )
+    .unwrap();
+    assert_eq!(plan.status, Status::Converged, "{}", plan.status);
+    assert_eq!((plan.attempts, plan.restorations), (1, 1));
+    // What raises it now is the failed line searches' tenfold steps while
+    // slacks are needed (to 1e5 here, over 10 iterations); the stall's
+    // raises took it to 1e9.
+    let most = seen.0.iter().copied().fold(0.0, f64::max);
+    assert!(most <= 1e5, "penalty reached {most:e}");
+    // Measured: 35 iterations (55 before).
+    assert!(plan.iterations <= 40, "{} iterations", plan.iterations);
+    // IPOPT from the same guess: J = 1.7578115 (benches/corpus/ipopt.jsonl);
+    // this optimum is 1.2e-5 above it (a neighbouring local optimum, the
+    // one the old path also reached).
+    assert!(
+        (plan.objective - 1.7578328).abs() < 1e-6,
+        "{}",
+        plan.objective
+    );
+    assert!((rederive(&b.problem, &plan) - plan.objective).abs() < 1e-9);
+}
+
 /// Corpus file pc-010 (paper-car-like: two landmarks, two zones near the
 /// start-goal segment): every start used to end locally infeasible with the
 /// goal missed by 0.22 and more, while IPOPT converges from the default

@@ -462,9 +462,10 @@ where
     /// After a step: a feasible iterate that no longer moves restarts the
     /// trust region and shifts once, then stops as stalled; an infeasible
     /// one whose violation no longer falls while the subproblem needs
-    /// slacks raises the penalty, and at the largest penalty stops as
-    /// locally infeasible (or non-finite, if the steps towards feasibility
-    /// kept meeting NaN or infinity).
+    /// slacks hands over to the restoration phase while one may run, else
+    /// raises the penalty, and at the largest penalty stops as locally
+    /// infeasible (or non-finite, if the steps towards feasibility kept
+    /// meeting NaN or infinity).
     fn check_progress(&mut self, pr: &mut Progress<NX, NU>, slack: f64) -> Result<(), Exit> {
         let set = self.set;
         // In the restoration phase the violation is the objective: when it
@@ -504,6 +505,16 @@ where
                 pr.stall = 0;
             }
             if pr.stall >= 5 {
+                // Stuck: the restoration phase (while one may run) rather
+                // than raising the penalty, which leaves the iterate where
+                // it is while the multipliers and shifts grow until the
+                // largest penalty (on the corpus, pc-036 spent 30 of its
+                // 55 iterations so; 32 of the 250 cases are faster now,
+                // every converged one at the same optimum: docs/solver.md).
+                if self.can_restore() {
+                    let _ = self.eval_first();
+                    return Err(Exit::Stop(self.infeasible()));
+                }
                 if self.penalty >= 1e9 {
                     let status = match &pr.last_nonfinite {
                         // Steps towards feasibility kept meeting NaN or infinity.

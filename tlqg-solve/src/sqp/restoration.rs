@@ -1,6 +1,9 @@
 //! The feasibility restoration phase.
 //!
-//! Before the solve reports "locally infeasible", it minimises the
+//! Before the solve reports "locally infeasible", and whenever the
+//! optimality phase is stuck infeasible (five accepted steps in a row
+//! without a fall in the violation while the subproblem needs slacks), it
+//! minimises the
 //! constraint violation alone, with a small proximity term to the iterate
 //! where the phase started (as IPOPT's restoration phase does): the
 //! problem's objective is replaced by `zeta/2 sum_t |D (u_t - u_t^R)|^2`
@@ -89,9 +92,13 @@ where
     /// to overturn: local infeasibility in the optimality phase, with
     /// phases left.
     pub(super) fn restorable(&self, status: &Status) -> bool {
-        matches!(status, Status::LocallyInfeasible(_))
-            && self.restoration.is_none()
-            && self.restorations < MAX_PHASES
+        matches!(status, Status::LocallyInfeasible(_)) && self.can_restore()
+    }
+
+    /// Whether a restoration phase may start: not in one, and fewer than
+    /// [`MAX_PHASES`] so far.
+    pub(super) fn can_restore(&self) -> bool {
+        self.restoration.is_none() && self.restorations < MAX_PHASES
     }
 
     /// Runs the restoration phase from the current iterate (see the module
