@@ -202,8 +202,10 @@ def row(label, tl, ip):
     per_it = "-" if i_it is None else f"{1e3 * i_it:.2f}"
     ratio_it = "-" if i_it is None else f"{i_it / t_it:.1f}x"
     ratio = "-" if t_ip is None else f"{t_ip / tl['solve_time_s']:.1f}x"
+    facts = tl.get("ipm_factorizations")
+    per_sqp = (f"{facts} ({facts / max(1, tl['total_iterations']):.1f})" if facts is not None else "-")
     return (f"| {label} | {cell(tl['solve_time_s'], tl_iters, tl['status'], tl['converged'])} "
-            f"| {1e3 * t_it:.2f} | {cell(t_ip, ip['iterations'], ip['status'], ip['success'])} "
+            f"| {1e3 * t_it:.2f} | {per_sqp} | {cell(t_ip, ip['iterations'], ip['status'], ip['success'])} "
             f"| {per_it} | {ratio_it} | {ratio} | {dj} |")
 
 
@@ -249,9 +251,10 @@ def main():
             print(notes[-1], file=sys.stderr, flush=True)
     load_after = os.getloadavg()[0]
 
-    table = ["| nx | tlqg total ms (iterations) | tlqg ms per iteration | IPOPT total ms (iterations) "
+    table = ["| nx | tlqg total ms (iterations) | tlqg ms per iteration "
+             "| tlqg KKT factorisations (per iteration) | IPOPT total ms (iterations) "
              "| IPOPT ms per iteration | per-iteration ratio | total ratio | \\|J_tlqg/J_IPOPT - 1\\| |",
-             "|---|---:|---:|---:|---:|---:|---:|---:|"] + rows
+             "|---|---:|---:|---:|---:|---:|---:|---:|---:|"] + rows
     print("\n".join(table))
     print()
     print("\n".join(notes))
@@ -268,7 +271,10 @@ def main():
             f"Best of {args.repeat} solve{'s' if args.repeat > 1 else ''} per solver and row, tlqg with default "
             "settings (its time and iterations over all its starts), IPOPT's time without building the "
             "expression graph; the ratios are IPOPT / tlqg, J_IPOPT is the numpy rollout of IPOPT's controls, "
-            "and a solver that did not succeed has its status in its cells.")
+            "and a solver that did not succeed has its status in its cells. tlqg's KKT factorisations are "
+            "those of the reduced system over all its subproblems (IpmBackend::factorizations; an SQP "
+            "iteration solves a whole convex subproblem, an IPOPT iteration factors its KKT system about "
+            "once); the scenario files' rows, by the CLI, do not report them.")
         write_section(args.markdown, "nx-sweep", "\n".join(
             ["## State dimension: tlqg against CasADi + IPOPT", "", header(command), "", problem, "", method, ""]
             + table))
