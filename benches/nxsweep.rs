@@ -170,20 +170,21 @@ fn run<const D: usize, const NX: usize>(repeat: usize) -> serde_json::Value {
     .expect("valid problem");
 
     let settings = Settings::default();
-    let mut best: Option<(Plan<NX, D>, IpmBackend)> = None;
+    // The best plan, with its backend's interior-point iterations and
+    // factorisations.
+    let mut best: Option<(Plan<NX, D>, (u64, u64))> = None;
     for _ in 0..repeat {
-        // A fresh backend per solve, as `solve` makes one; kept for its
-        // counts of interior-point iterations and factorisations.
+        // A fresh backend per solve, as `solve` makes one.
         let mut ipm = IpmBackend::default();
         let plan = solve_observed(&problem, &settings, &mut (), &mut ipm).expect("solve runs");
         if best
             .as_ref()
             .is_none_or(|b| plan.timings.total < b.0.timings.total)
         {
-            best = Some((plan, ipm));
+            best = Some((plan, (ipm.iterations, ipm.factorizations)));
         }
     }
-    let (p, ipm) = best.expect("at least one solve");
+    let (p, (ipm_iterations, ipm_factorizations)) = best.expect("at least one solve");
     let max_offset = p
         .states
         .iter()
@@ -205,8 +206,8 @@ fn run<const D: usize, const NX: usize>(repeat: usize) -> serde_json::Value {
         "evaluation_s": p.timings.evaluation,
         "subproblem_s": p.timings.subproblem,
         "line_search_s": p.timings.line_search,
-        "ipm_iterations": ipm.iterations,
-        "ipm_factorizations": ipm.factorizations,
+        "ipm_iterations": ipm_iterations,
+        "ipm_factorizations": ipm_factorizations,
         "repeat": repeat,
         "max_offset": max_offset,
         "controls": p

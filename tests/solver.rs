@@ -934,10 +934,10 @@ fn the_restoration_phase_rescues_a_start_in_the_shadow_of_zones() {
 /// end against a zone, infeasible, with the violation at 1.83 and the
 /// subproblem needing slacks): the optimality phase hands over to the
 /// restoration phase once the violation has stopped falling over five
-/// accepted steps, without raising the penalty for the stall. It used to raise
-/// it tenfold every five such iterations up to 1e9 (30 of its 55 iterations
-/// spent at the same point, the subproblems failing to the fallback),
-/// before the same restoration phase and the same optimum.
+/// accepted steps, without raising the penalty for the stall. It used to
+/// raise it tenfold every five such steps up to 1e9 (30 of its 55
+/// iterations spent at the same point, the subproblems failing to the
+/// fallback), before the same restoration phase and the same optimum.
 #[test]
 fn a_stalled_infeasible_iterate_goes_to_restoration_without_raising_the_penalty() {
     #[derive(Default)]

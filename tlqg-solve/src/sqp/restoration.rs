@@ -3,13 +3,13 @@
 //! Before the solve reports "locally infeasible", and whenever the
 //! optimality phase is stuck infeasible (five accepted steps in a row
 //! without a fall in the violation while the subproblem needs slacks), it
-//! minimises the
-//! constraint violation alone, with a small proximity term to the iterate
-//! where the phase started (as IPOPT's restoration phase does): the
-//! problem's objective is replaced by `zeta/2 sum_t |D (u_t - u_t^R)|^2`
-//! (`D` the inverse control scale), the elastic slacks keep the l1 penalty,
-//! and the same SQP iterations run on that problem from a fresh trust
-//! region, shift and penalty. The phase ends
+//! minimises the constraint violation alone, with a small proximity term
+//! to the iterate where the phase started (as IPOPT's restoration phase
+//! does): the problem's objective is replaced by
+//! `zeta/2 sum_t |D (u_t - u_t^R)|^2` (`D` the inverse control scale), the
+//! elastic slacks keep the l1 penalty, and the same SQP iterations run on
+//! that problem from a fresh trust region, shift and penalty. The phase
+//! ends
 //!
 //! - at a feasible point: the solve continues from there with the
 //!   problem's objective;
